@@ -16,6 +16,14 @@
    with its traceback and the sweep goes on.
 
 Killed at any point, a rerun of the same command redoes exactly the cells without a valid record.
+
+**Ray** (``pip install 'ray>=2.9'``, part of the ``dev`` and ``ray`` extras) runs the same groups
+as Ray tasks and gives the same records. Without an ``address`` (nor ``RAY_ADDRESS``) it starts a
+local instance with ``workers`` CPUs and no dashboard, and shuts it down at the end; with one
+(``HOST:PORT`` of a cluster's head, ``auto``, or ``ray://HOST:PORT``) it connects to that cluster,
+whose nodes must have basis-bench installed and see the results folder (a shared file system: the
+datasets prepared here are read there). An address where nothing listens is refused before any
+work. Ray's usage statistics are off unless ``RAY_USAGE_STATS_ENABLED`` says otherwise.
 """
 
 from __future__ import annotations
@@ -23,6 +31,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import queue as queue_module
+import socket
 import time
 from collections import defaultdict
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -177,23 +186,29 @@ def run_group(cells: list[dict], spec_dict: dict, paths_dict: dict, events=None)
     spec = SweepSpec.from_dict(spec_dict)
     paths = Paths(paths_dict["sweep_dir"], paths_dict["root"])
     records = []
+
+    def emit(*item) -> None:
+        if events is None:
+            return
+        try:
+            events.put(item)
+        except Exception:  # the progress display is gone; the records still matter
+            pass
+
     for data in cells:
         cell = Cell.from_dict(data)
 
         def report(stage, fraction=None, cell_id=cell.cell_id):
-            if events is not None:
-                events.put(("stage", cell_id, stage, fraction))
+            emit("stage", cell_id, stage, fraction)
 
-        if events is not None:
-            events.put(("start", cell.cell_id, None, None))
+        emit("start", cell.cell_id, None, None)
         record = run_cell(cell, spec, paths, report=report)
         try:
             atomic_write_json(record_path(paths.sweep_dir, cell), record)
         except OSError:  # a worker without the sweep's folder (a remote Ray node)
             pass
         records.append(record)
-        if events is not None:
-            events.put(("done", cell.cell_id, record["status"], record["timing"].get("wall_s")))
+        emit("done", cell.cell_id, record["status"], record["timing"].get("wall_s"))
     return records
 
 
@@ -298,6 +313,9 @@ def run_sweep(
             raise SweepError(
                 f"the ray backend needs Ray: pip install 'ray>=2.9' ({error})"
             ) from error
+        address = address or os.environ.get("RAY_ADDRESS") or None
+        if address:
+            _check_ray_address(address)
     sweep_dir = Path(sweep_dir)
     paths = Paths(sweep_dir, root)
     to_do, done = plan_sweep(spec, sweep_dir)
@@ -358,39 +376,92 @@ def _run_pool(groups, spec_dict, paths: Paths, workers: int, display: _Display) 
     return records
 
 
-def _run_ray(groups, spec_dict, paths: Paths, workers: int, address, display) -> list[dict]:
-    """The same jobs as the pool, as Ray tasks; the driver also writes every record it gets
-    back (workers on other nodes may not see the sweep's folder)."""
+# ---------------------------------------------------------------------- ray
+def _check_ray_address(address: str, timeout: float = 5.0) -> None:
+    """Refuse (``SweepError``) a cluster address where nothing listens: Ray itself retries such
+    an address for minutes. ``auto`` and ``local`` are Ray's to resolve."""
+    if address in ("auto", "local"):
+        return
+    target = address.removeprefix("ray://")
+    host, colon, port = target.rpartition(":")
+    host = host.strip("[]")
+    if not colon or not host or not port.isdigit():
+        raise SweepError(
+            f"--address {address!r}: expected HOST:PORT of the cluster's head (e.g. "
+            "127.0.0.1:6379), ray://HOST:PORT or auto"
+        )
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout):
+            pass
+    except OSError as error:
+        raise SweepError(
+            f"cannot reach a Ray cluster at {address} ({error}); start one with "
+            "`ray start --head` or give its head's address"
+        ) from error
+
+
+def _connect_ray(address: str | None, workers: int) -> bool:
+    """Connect to ``address``, or start a local instance with ``workers`` CPUs; True when this
+    started (and so must shut down) Ray."""
     import ray
 
-    started = False
-    if not ray.is_initialized():
+    if ray.is_initialized():
+        return False
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    try:
         if address:
             ray.init(address=address, log_to_driver=False)
         else:
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-        started = True
+            ray.init(
+                address="local", num_cpus=workers, include_dashboard=False, log_to_driver=False
+            )
+    except Exception as error:  # Ray raises ConnectionError, RuntimeError, ValueError...
+        where = f"the Ray cluster at {address}" if address else "a local Ray instance"
+        raise SweepError(f"cannot start or join {where}: {error}") from error
+    return True
+
+
+def _drain_ray(events, display: _Display) -> None:
+    """Show the events waiting in a Ray queue (one batch: ``get(timeout=0)`` would miss them)."""
+    waiting = events.qsize()
+    if waiting:
+        for item in events.get_nowait_batch(waiting):
+            display.event(*item)
+
+
+def _run_ray(groups, spec_dict, paths: Paths, workers: int, address, display) -> list[dict]:
+    """The same jobs as the pool, as Ray tasks. Progress comes back through a Ray queue; the
+    driver also writes every record it gets back (workers on other nodes may not see the
+    sweep's folder). Pending tasks are cancelled if the driver stops early."""
+    import ray
+    from ray.util.queue import Queue
+
+    started = _connect_ray(address, workers)
+    events = None
+    pending: list = []
     try:
+        events = Queue(actor_options={"num_cpus": 0})
         remote = ray.remote(num_cpus=1)(run_group)
-        refs = {
-            remote.remote([c.to_dict() for c in g], spec_dict, paths.to_dict()): g for g in groups
-        }
-        for g in groups:
-            for cell in g:
-                display.event("start", cell.cell_id)
+        pending = [
+            remote.remote([c.to_dict() for c in g], spec_dict, paths.to_dict(), events)
+            for g in groups
+        ]
         records: list[dict] = []
-        pending = list(refs)
         while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
+            ready, pending = ray.wait(pending, num_returns=1, timeout=0.2)
+            _drain_ray(events, display)
             for ref in ready:
                 for record in ray.get(ref):
                     cell = Cell.from_dict(record["cell"])
                     atomic_write_json(record_path(paths.sweep_dir, cell), record)
-                    display.event(
-                        "done", record["cell_id"], record["status"], record["timing"].get("wall_s")
-                    )
                     records.append(record)
+        _drain_ray(events, display)
         return records
     finally:
         if started:
             ray.shutdown()
+        else:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            if events is not None:
+                events.shutdown()
