@@ -16,6 +16,8 @@
    with its traceback and the sweep goes on.
 
 Killed at any point, a rerun of the same command redoes exactly the cells without a valid record.
+The pool's processes (workers and the queue that carries their progress) end with the process
+that started them, even when it is SIGKILLed, so none of them goes on computing for nobody.
 
 **Ray** (``pip install 'ray>=2.9'``, part of the ``dev`` and ``ray`` extras) runs the same groups
 as Ray tasks and gives the same records. Without an ``address`` (nor ``RAY_ADDRESS``) it starts a
@@ -28,14 +30,19 @@ work. Ray's usage statistics are off unless ``RAY_USAGE_STATS_ENABLED`` says oth
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
 import os
 import queue as queue_module
+import signal
 import socket
+import sys
+import threading
 import time
 from collections import defaultdict
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
+from multiprocessing.managers import SyncManager
 from pathlib import Path
 
 from rich.console import Console
@@ -172,6 +179,40 @@ def _clean_tmp(sweep_dir: Path) -> None:
 
 
 # ---------------------------------------------------------------------- workers
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _end_with_parent(parent_pid: int) -> None:
+    """End this process (SIGKILL) as soon as ``parent_pid``, the process that started it, is gone.
+
+    On Linux the kernel sends the signal (``prctl(PR_SET_PDEATHSIG)``; strictly, when the parent's
+    thread that started this process ends: the pool lives in the thread that runs the sweep);
+    elsewhere a daemon thread polls the parent pid. A parent that died before this ran is caught
+    by the pid check."""
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent_pid:
+        os._exit(1)
+    if not armed and os.name == "posix":
+
+        def watch() -> None:
+            while os.getppid() == parent_pid:
+                time.sleep(1.0)
+            os._exit(1)
+
+        threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
+
+
+def _init_pool_worker(parent_pid: int) -> None:
+    _end_with_parent(parent_pid)
+    _init_worker()
+
+
 def _init_worker() -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
@@ -356,11 +397,16 @@ def run_sweep(
 
 def _run_pool(groups, spec_dict, paths: Paths, workers: int, display: _Display) -> list[dict]:
     context = multiprocessing.get_context("spawn")  # fork is unsafe with torch's threads
-    manager = context.Manager()
+    driver = os.getpid()
+    # The queue's server and the workers end with this process (see _end_with_parent).
+    manager = SyncManager(ctx=context)
+    manager.start(_end_with_parent, (driver,))
     events = manager.Queue()
     records: list[dict] = []
     try:
-        with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker) as pool:
+        with ProcessPoolExecutor(
+            workers, mp_context=context, initializer=_init_pool_worker, initargs=(driver,)
+        ) as pool:
             pending = {
                 pool.submit(run_group, [c.to_dict() for c in g], spec_dict, paths.to_dict(), events)
                 for g in groups
