@@ -65,9 +65,23 @@ def add_harness_commands(commands: argparse._SubParsersAction) -> None:
         help="results root (default results/); the sweep goes to <results>/<sweep name>",
     )
     run.add_argument("--name", help="the sweep's folder name (default: profile or settings hash)")
-    run.add_argument("--workers", type=_positive, default=1, help="parallel processes (default 1)")
-    run.add_argument("--backend", default="local", choices=("local", "ray"))
-    run.add_argument("--address", help="Ray cluster address (with --backend ray)")
+    run.add_argument(
+        "--workers",
+        type=_positive,
+        default=1,
+        help="parallel processes, or a local Ray instance's CPUs (default 1)",
+    )
+    run.add_argument(
+        "--backend",
+        default="local",
+        choices=("local", "ray"),
+        help="local (this process or a pool of --workers) or ray (needs 'pip install ray')",
+    )
+    run.add_argument(
+        "--address",
+        help="with --backend ray: a running cluster's head, HOST:PORT or auto (default "
+        "$RAY_ADDRESS; none: start a local instance)",
+    )
     run.add_argument("--quiet", action="store_true", help="no progress display")
     run.add_argument(
         "--leaderboard",
