@@ -1,6 +1,7 @@
 """Experts: the Fruit planner, Boltzmann/greedy policies, the driving DQN (tiny) and its
 checkpoint provenance, and the demos make command."""
 
+import copy
 import dataclasses
 import json
 import shutil
@@ -15,7 +16,13 @@ from basis_bench import experts
 from basis_bench.cli import main
 from basis_bench.demos import load_demonstrations
 from basis_bench.demos.collect import collect_episodes
-from basis_bench.experts.dqn import DQNConfig, TaskSampling, make_network, train_dqn
+from basis_bench.experts.dqn import (
+    DQNConfig,
+    DrivingExpert,
+    TaskSampling,
+    make_network,
+    train_dqn,
+)
 from basis_bench.experts.fruit_planner import FruitPlanner
 from basis_bench.experts.policy import QPolicy, random_policy
 
@@ -101,6 +108,68 @@ def test_dqn_trains_resumes_and_saves_weights_only(tmp_path):
     assert train_dqn("BasisRoundabout-v0", longer, tmp_path, quiet=True)["steps"] == 160
 
 
+def test_ego_relative_inputs_are_the_others_minus_the_ego():
+    net = make_network("BasisRoundabout-v0", hidden=8, ego_relative=True)
+    obs = torch.zeros(1, 5, 5)
+    obs[0, 0] = torch.tensor([1.0, 0.5, 0.2, 0.1, 0.0])  # the ego
+    obs[0, 1] = torch.tensor([1.0, 0.7, 0.1, 0.0, 0.3])  # a present neighbour; rows 2-4 absent
+    captured = {}
+    net.net[0].register_forward_hook(lambda m, inputs, out: captured.update(x=inputs[0]))
+    task = torch.zeros(1, net.net[0].in_features - 25 - 16)
+    assert net(obs, task).shape == (1, 5)
+    relative = captured["x"][0, 25 : 25 + 16].view(4, 4)
+    torch.testing.assert_close(relative[0], torch.tensor([0.2, -0.1, -0.1, 0.3]))
+    assert torch.all(relative[1:] == 0)  # absent vehicles contribute zeros, not -ego
+
+
+def test_lookahead_expert_scores_actions_by_its_own_task_in_a_copy_of_the_env():
+    env_id = "BasisRoundabout-v0"
+    space = basis_bench.task_space(env_id)
+    network = make_network(env_id)
+    env = gym.make(env_id, task="test")
+    obs, _ = env.reset(seed=3)
+    expert = DrivingExpert(network, env_id, space.train[0], lookahead=1, gamma=0.9)
+    with pytest.raises(RuntimeError, match="start_episode"):
+        expert.q_values(obs)
+    expert.start_episode(env)
+    q = expert.q_values(obs)
+    state = env.unwrapped.vehicle.position.copy()
+    own_task = gym.make(env_id, task=space.train[0])  # same traffic, the expert's reward
+    own_task.reset(seed=3)
+    for action in range(5):  # one step with `action`, then bootstrap from the network
+        next_obs, reward, _, _, _ = copy.deepcopy(own_task).step(action)
+        bootstrap = expert.network_q_values(next_obs).max()
+        assert q[action] == pytest.approx(reward + 0.9 * bootstrap, rel=1e-6)
+    np.testing.assert_array_equal(env.unwrapped.vehicle.position, state)  # the env is untouched
+
+
+def test_paired_difference_interval():
+    from basis_bench.experts.report import PolicyReturn, paired_difference
+
+    a = PolicyReturn("a", (3.0, 5.0, 4.0, 6.0))
+    b = PolicyReturn("b", (1.0, 2.0, 2.0, 3.0))  # differences 2, 3, 2, 3
+    d = paired_difference(a, b)
+    half = 1.96 * np.std([2, 3, 2, 3], ddof=1) / 2
+    assert d["mean"] == pytest.approx(2.5)
+    assert d["ci95"] == pytest.approx([2.5 - half, 2.5 + half])
+    assert d["clearly_better"]
+    assert not paired_difference(b, a)["clearly_better"]
+    assert not paired_difference(a, a)["clearly_better"]
+
+
+def test_experts_report_command(capsys):
+    args = ["experts", "--envs", "BasisFruit-v0", "--episodes", "2", "--workers", "1", "--json"]
+    assert main(args) == 0
+    (report,) = json.loads(capsys.readouterr().out)
+    names = [row["policy"] for row in report["rows"]]
+    assert names[:3] == ["expert test (T=0.01)", "expert test (greedy)", "random"]
+    assert {"expert train/0", "expert train/1", "expert train/2"} <= set(names)
+    assert report["random"]["mean"] < report["expert"]["mean"]
+    assert report["expert_minus_random"]["clearly_better"] in (True, False)
+    low, high = report["expert_minus_best_pretraining_expert"]["ci95"]
+    assert low <= report["expert_minus_best_pretraining_expert"]["mean"] <= high
+
+
 def test_interrupted_dqn_resumes_from_its_checkpoint(tmp_path, monkeypatch):
     import basis_bench.experts.dqn as dqn
 
@@ -135,12 +204,15 @@ def test_expert_checkpoint_tampering_is_detected(tmp_path, monkeypatch):
     network = make_network(env_id)
     checkpoint = tmp_path / f"{env_id}.pt"
     torch.save(network.state_dict(), checkpoint)
-    record = {"kind": "dqn", "sha256": experts.file_sha256(checkpoint), "config": {"hidden": 256}}
+    config = {"hidden": 256, "gamma": 0.9}
+    record = {"kind": "dqn", "sha256": experts.file_sha256(checkpoint), "config": config}
     checkpoint.with_suffix(".json").write_text(json.dumps(record))
     monkeypatch.setattr(experts, "CHECKPOINT_DIR", tmp_path)
     policy = experts.load_expert(env_id, "test")
     assert policy.kind == "boltzmann"
-    obs, _ = gym.make(env_id).reset(seed=0)
+    env = gym.make(env_id)
+    obs, _ = env.reset(seed=0)
+    policy.start_episode(env)
     assert 0 <= policy.act(obs, np.random.default_rng(0)) < 5
     checkpoint.write_bytes(checkpoint.read_bytes()[:-10])
     with pytest.raises(ValueError, match="sha256.*changed or truncated"):

@@ -208,7 +208,9 @@ def collect_episodes(
     Arguments:
         env_id: a basis-bench environment id, e.g. ``"BasisFruit-v0"``.
         task: the task, as accepted by :meth:`~basis_bench.tasks.TaskSpace.task`.
-        policy: ``policy(obs, rng) -> int`` or an object with ``act(obs, rng) -> int``.
+        policy: ``policy(obs, rng) -> int`` or an object with ``act(obs, rng) -> int``; such an
+            object may also have ``start_episode(env)``, called after each reset with the env
+            (a planning expert looks ahead in a copy of it).
         transitions: collect whole episodes until they hold at least this many steps.
         episodes: collect this many episodes.
         seed: the seed of the collection (a non-negative integer).
@@ -281,8 +283,17 @@ def _rollout_in_worker(job) -> Episode:
 _WORKER_ENV = None  # one env per worker process, reused across its episodes
 
 
+def start_episode(act, env: gym.Env) -> None:
+    """Call ``start_episode(env)`` on the policy behind ``act`` if it has one: a planning expert
+    simulates ahead in a copy of the env it acts in. Call it after each reset."""
+    planner = getattr(act, "__self__", None)
+    if hasattr(planner, "start_episode"):
+        planner.start_episode(env)
+
+
 def _rollout(env: gym.Env, act, seed: int) -> Episode:
     obs, _ = env.reset(seed=seed)
+    start_episode(act, env)
     rng = policy_rng(seed)
     observations, actions, rewards, features, terminations, truncations = [obs], [], [], [], [], []
     n_actions = env.action_space.n

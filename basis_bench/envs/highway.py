@@ -25,14 +25,16 @@ HIGHWAY_TASKS = TaskSpace(
         Param("target_gap", 5, 50, unit="m", doc="bumper gap to keep to the vehicle ahead"),
         Param("preferred_lane", 0, 2, integer=True, doc="lane to drive in, 0 the leftmost"),
     ),
-    # (target speed, target gap, preferred lane): spread over the space, none equal to the test.
+    # (target speed, target gap, preferred lane): spread over the space. The test behaviour is
+    # not seen in pre-training (the paper's premise): every task that prefers the test task's
+    # lane targets a speed at least 2 m/s away from the test task's.
     train_specs=(
         _task_of(20, 20, 0),
         _task_of(20, 40, 2),
         _task_of(22, 25, 1),
         _task_of(24, 10, 1),
         _task_of(24, 30, 2),
-        _task_of(26, 15, 0),
+        _task_of(26, 15, 1),
         _task_of(28, 35, 2),
         _task_of(30, 20, 1),
         _task_of(30, 40, 0),

@@ -24,17 +24,19 @@ ROUNDABOUT_TASKS = TaskSpace(
         Param("target_gap", 5, 40, unit="m", doc="bumper gap to keep to the vehicle ahead"),
         Param("preferred_lane", 0, 1, integer=True, doc="ring lane, 0 inner, 1 outer"),
     ),
+    # As in the highway suite: every task that prefers the test task's lane targets a speed at
+    # least 2 m/s away from the test task's, so the test behaviour is not seen in pre-training.
     train_specs=(
         _task_of(4, 15, 0),
         _task_of(6, 30, 1),
         _task_of(8, 10, 0),
         _task_of(8, 25, 1),
-        _task_of(12, 15, 1),
+        _task_of(12, 15, 0),
         _task_of(12, 30, 0),
         _task_of(14, 8, 0),
         _task_of(16, 10, 1),
         _task_of(16, 20, 0),
-        _task_of(10, 35, 1),
+        _task_of(4, 35, 1),
     ),
     test_specs=(_task_of(10, 12, 1),),
 )

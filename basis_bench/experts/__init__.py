@@ -5,13 +5,18 @@ env                    expert                                          default d
 =====================  ==============================================  ===================
 BasisFruit-v0          shortest-path planner on the observed grid      Boltzmann, T = 0.01
 BasisHighway-v0        task-conditioned double DQN (committed weights)  Boltzmann, T = 0.05
-BasisRoundabout-v0     task-conditioned double DQN (committed weights)  Boltzmann, T = 0.05
+                       + 3-step lookahead in the simulator
+BasisRoundabout-v0     as BasisHighway-v0                              Boltzmann, T = 0.05
 =====================  ==============================================  ===================
 
 Demonstrations default to a Boltzmann expert, ``softmax(Q / T)``, because that is the
 demonstrator that maximum-entropy IRL methods (BASIS's BC loss, IQ-Learn, deep inverse
 Q-learning) assume; ``temperature=None`` gives the greedy expert. Each default temperature keeps
 the expert's return close to the greedy one's (``basis-bench experts`` shows both).
+
+A driving expert scores each action by a short lookahead in a copy of the simulator, following
+its DQN and bootstrapping from it (:class:`~basis_bench.experts.dqn.DrivingExpert`): the DQN
+alone still crashes often where traffic merges. ``lookahead=0`` gives the plain DQN.
 
 The driving experts' weights are committed under ``checkpoints/`` with a JSON provenance file
 (command, seed, versions, config, returns); they load with ``torch.load(weights_only=True)``,
@@ -36,11 +41,15 @@ CHECKPOINT_DIR = Path(__file__).parent / "checkpoints"
 DEFAULT_TEMPERATURE = {"BasisFruit-v0": 0.01, "BasisHighway-v0": 0.05, "BasisRoundabout-v0": 0.05}
 """The Boltzmann temperature of each env's default demonstrator."""
 
+DRIVING_LOOKAHEAD = 3
+"""Simulator steps a driving expert looks ahead before bootstrapping from its DQN."""
+
 DEFAULT = "default"
 
 __all__ = [
     "CHECKPOINT_DIR",
     "DEFAULT_TEMPERATURE",
+    "DRIVING_LOOKAHEAD",
     "QPolicy",
     "expert_provenance",
     "load_expert",
@@ -48,12 +57,19 @@ __all__ = [
 ]
 
 
-def load_expert(env_id: str, task: TaskSpec, temperature: float | None | str = DEFAULT) -> QPolicy:
+def load_expert(
+    env_id: str,
+    task: TaskSpec,
+    temperature: float | None | str = DEFAULT,
+    lookahead: int = DRIVING_LOOKAHEAD,
+) -> QPolicy:
     """The expert policy for ``task`` of ``env_id``.
 
     Arguments:
         temperature: ``"default"`` (the env's :data:`DEFAULT_TEMPERATURE`), a positive number
             (Boltzmann) or ``None`` (greedy).
+        lookahead: a driving expert's simulator lookahead in steps (0: the DQN alone); unused by
+            the Fruit planner.
     """
     space = basis_bench.task_space(env_id)
     task = space.task(task)
@@ -70,9 +86,11 @@ def load_expert(env_id: str, task: TaskSpec, temperature: float | None | str = D
             f"`basis-bench experts train --env {env_id}`"
         )
     provenance = expert_provenance(env_id)
-    network = make_network(env_id, provenance["config"]["hidden"])
+    config = provenance["config"]
+    network = make_network(env_id, config["hidden"], config.get("ego_relative", False))
     network.load_state_dict(torch.load(path, weights_only=True))
-    return QPolicy(DrivingExpert(network, env_id, task).q_values, temperature)
+    expert = DrivingExpert(network, env_id, task, lookahead, gamma=config["gamma"])
+    return QPolicy(expert.q_values, temperature)
 
 
 def checkpoint_path(env_id: str) -> Path:

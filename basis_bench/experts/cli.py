@@ -1,13 +1,14 @@
 """The ``basis-bench experts`` commands::
 
-basis-bench experts [--envs ID,...] [--episodes 20] [--seed 0] [--json]
-basis-bench experts train --env BasisHighway-v0 [--steps 100000] [--seed 0] [--run-dir DIR]
+basis-bench experts [--envs ID,...] [--episodes 20] [--seed 0] [--workers N] [--json]
+basis-bench experts train --env BasisHighway-v0 [--steps N] [--seed 0] [--run-dir DIR]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import shlex
 import sys
 from pathlib import Path
@@ -30,12 +31,20 @@ def add_experts_commands(commands: argparse._SubParsersAction) -> None:
     )
     experts.add_argument("--episodes", type=positive_int, default=20, help="per policy (20)")
     experts.add_argument("--seed", type=int, default=0, help="evaluation seed (0)")
+    experts.add_argument(
+        "--workers",
+        type=positive_int,
+        default=os.cpu_count() or 1,
+        help="rollout processes (default: one per core; the same returns with any number)",
+    )
     experts.add_argument("--json", action="store_true", help="print the report as JSON")
     experts.set_defaults(run=cmd_experts)
     sub = experts.add_subparsers(dest="experts_command")
     train = sub.add_parser("train", help="train a driving expert and install its checkpoint")
     train.add_argument("--env", required=True, choices=DRIVING_ENV_IDS)
-    train.add_argument("--steps", type=positive_int, default=100_000, help="env steps (100000)")
+    train.add_argument(
+        "--steps", type=positive_int, default=None, help="env steps (default: the env's recipe)"
+    )
     train.add_argument("--seed", type=int, default=0)
     train.add_argument(
         "--run-dir", type=Path, default=None, help="resumable state (default .cache/experts/ENV)"
@@ -53,6 +62,7 @@ def cmd_experts(args: argparse.Namespace, console: Console) -> int:
                 env_id,
                 episodes=args.episodes,
                 seed=args.seed,
+                workers=args.workers,
                 on_row=lambda row, env_id=env_id: status.update(
                     f"{env_id}: {row['policy']} {row['mean']:.2f}"
                 ),
@@ -67,11 +77,21 @@ def cmd_experts(args: argparse.Namespace, console: Console) -> int:
 
 def _report_table(report: dict) -> Table:
     task = report["task"]
+
+    def versus(key: str, other: str) -> str:
+        d = report[key]
+        low, high = d["ci95"]
+        verdict = "clearly better" if d["clearly_better"] else "NOT clearly better"
+        return f"expert - {other}: {d['mean']:+.2f} [{low:+.2f}, {high:+.2f}] ({verdict})"
+
     table = Table(
         title=f"{report['env_id']}: true return on task {task['name']}",
         title_justify="left",
-        caption="expert beats random and every pre-training expert: "
-        + ("yes" if report["expert_beats_both"] else "NO"),
+        caption="paired over the same episodes, 95% interval:\n"
+        + versus("expert_minus_random", "random")
+        + "\n"
+        + versus("expert_minus_best_pretraining_expert", "best other"),
+        caption_justify="left",
     )
     for column in ("policy", "mean return", "std", "episodes"):
         table.add_column(column, justify="left" if column == "policy" else "right")
@@ -89,10 +109,14 @@ def _report_table(report: dict) -> Table:
 
 
 def cmd_train(args: argparse.Namespace, console: Console) -> int:
-    from basis_bench.experts.dqn import DQNConfig, train_expert
+    from dataclasses import replace
+
+    from basis_bench.experts.dqn import EXPERT_CONFIGS, train_expert
 
     run_dir = args.run_dir or Path(".cache") / "experts" / args.env
-    config = DQNConfig(total_steps=args.steps, seed=args.seed)
+    config = replace(EXPERT_CONFIGS[args.env], seed=args.seed)
+    if args.steps is not None:
+        config = replace(config, total_steps=args.steps)
     command = "basis-bench " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     provenance = train_expert(args.env, config, run_dir, command)
     console.print_json(

@@ -21,6 +21,7 @@ not bit-identical to an uninterrupted one; the provenance records where it was r
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import time
@@ -49,23 +50,49 @@ class DQNConfig:
     batch_size: int = 64
     gamma: float = 0.9
     target_update_every: int = 500  # gradient steps
+    n_step: int = 1  # rewards summed before bootstrapping (1: plain one-step targets)
+    updates_per_step: int = 1  # gradient steps per vector-env step
     learning_starts: int = 2_000
     epsilon_start: float = 1.0
     epsilon_end: float = 0.05
     exploration_fraction: float = 0.3
     hidden: int = 256
     test_task_share: float = 0.3  # episodes on the test task; the rest uniform over the suite
+    ego_relative: bool = False  # add the others' positions and velocities relative to the ego
     checkpoint_every: int = 5_000
     seed: int = 0
 
 
-class QNetwork(nn.Module):
-    """``Q(s, task, .)``: an MLP on the flattened observation and the task vector."""
+EXPERT_CONFIGS = {
+    "BasisHighway-v0": DQNConfig(total_steps=100_000, test_task_share=0.5),
+    # The roundabout observes absolute coordinates; yielding at the entry depends on where the
+    # others are relative to the ego, which a small MLP learns slowly from absolute inputs.
+    "BasisRoundabout-v0": DQNConfig(total_steps=150_000, ego_relative=True, test_task_share=0.5),
+}
+"""The configuration each committed driving expert was trained with (``experts train``)."""
 
-    def __init__(self, obs_size: int, task_size: int, n_actions: int, hidden: int = 256):
+
+class QNetwork(nn.Module):
+    """``Q(s, task, .)``: an MLP on the flattened observation and the task vector.
+
+    With ``ego_relative``, the input also holds each other vehicle's ``x, y, vx, vy`` minus the
+    ego's (Kinematics rows: ego first, columns ``presence, x, y, vx, vy``), zero where absent.
+    """
+
+    def __init__(
+        self,
+        obs_shape: tuple[int, ...],
+        task_size: int,
+        n_actions: int,
+        hidden: int = 256,
+        ego_relative: bool = False,
+    ):
         super().__init__()
+        self.ego_relative = ego_relative
+        vehicles, features = obs_shape
+        relative_size = (vehicles - 1) * (features - 1) if ego_relative else 0
         self.net = nn.Sequential(
-            nn.Linear(obs_size + task_size, hidden),
+            nn.Linear(vehicles * features + relative_size + task_size, hidden),
             nn.ReLU(),
             nn.Linear(hidden, hidden),
             nn.ReLU(),
@@ -73,7 +100,11 @@ class QNetwork(nn.Module):
         )
 
     def forward(self, obs: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([obs.flatten(1), task], dim=1))
+        inputs = [obs.flatten(1)]
+        if self.ego_relative:
+            present = obs[:, 1:, :1]
+            inputs.append(((obs[:, 1:, 1:] - obs[:, :1, 1:]) * present).flatten(1))
+        return self.net(torch.cat([*inputs, task], dim=1))
 
 
 class TaskSampling(gym.Wrapper):
@@ -96,27 +127,70 @@ class TaskSampling(gym.Wrapper):
 
 
 class DrivingExpert:
-    """A trained Q-network and the task it is conditioned on; ``q_values(obs)`` for one obs."""
+    """A trained Q-network conditioned on one task, optionally improved by lookahead search.
 
-    def __init__(self, network: QNetwork, env_id: str, task: Task):
+    ``q_values(obs)`` is the network's ``Q(obs, task, .)`` when ``lookahead`` is 0. With
+    ``lookahead = H > 0`` the expert plans in a copy of the simulator (a rollout policy-improvement
+    step over the DQN, with the simulator as its model): for each first action ``a``, it steps a
+    copy of the episode's env with ``a`` and then the network's greedy actions, ``H`` steps in all,
+    and scores ``sum_k gamma^k r_k + gamma^H max_a' Q(s_H, a')`` with ``r_k`` the expert's *own*
+    task reward, whatever task the env itself is scoring. The DQN alone
+    crashes often at the roundabout's merge; a few steps of exact lookahead avoid most of those
+    crashes (``basis-bench experts`` shows both). The env comes from :meth:`start_episode`,
+    which episode collection calls after every reset.
+    """
+
+    def __init__(
+        self, network: QNetwork, env_id: str, task: Task, lookahead: int = 0, gamma: float = 0.9
+    ):
         self.network = network.eval()
         space = basis_bench.task_space(env_id)
-        self.task_code = torch.as_tensor(space.vector(space.task(task)))[None]
+        task = space.task(task)
+        self.task = task
+        self.task_code = torch.as_tensor(space.vector(task))[None]
+        self.lookahead = lookahead
+        self.gamma = gamma
+        self.env = None
+
+    def start_episode(self, env: gym.Env) -> None:
+        """Plan in (copies of) ``env``, which has just been reset, until the next episode."""
+        self.env = env
 
     @torch.no_grad()
-    def q_values(self, obs: np.ndarray) -> np.ndarray:
+    def network_q_values(self, obs: np.ndarray) -> np.ndarray:
         obs = torch.as_tensor(np.asarray(obs, dtype=np.float32))[None]
         return self.network(obs, self.task_code)[0].numpy()
 
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        if self.lookahead == 0:
+            return self.network_q_values(obs)
+        if self.env is None:
+            raise RuntimeError(
+                "a lookahead expert plans in the episode's env: call start_episode(env) after "
+                "each reset (collect_episodes does), or load it with lookahead=0"
+            )
+        return np.array([self._simulate(a) for a in range(self.env.action_space.n)])
 
-def make_network(env_id: str, hidden: int = 256) -> QNetwork:
+    def _simulate(self, first_action: int) -> float:
+        """The lookahead score of ``first_action`` from the env's current state."""
+        sim = copy.deepcopy(self.env)
+        sim.unwrapped._set_task(self.task)  # the copy scores the expert's task, not the env's
+        value, action = 0.0, first_action
+        for k in range(self.lookahead):
+            obs, reward, terminated, truncated, _ = sim.step(action)
+            value += self.gamma**k * reward
+            if terminated or truncated:
+                return value
+            q = self.network_q_values(obs)
+            action = int(np.argmax(q))
+        return value + self.gamma**self.lookahead * float(q.max())
+
+
+def make_network(env_id: str, hidden: int = 256, ego_relative: bool = False) -> QNetwork:
     env = gym.make(env_id, task_obs="vector")
     space = env.observation_space
     return QNetwork(
-        int(np.prod(space["observation"].shape)),
-        space["task"].shape[0],
-        env.action_space.n,
-        hidden,
+        space["observation"].shape, space["task"].shape[0], env.action_space.n, hidden, ego_relative
     )
 
 
@@ -134,19 +208,20 @@ def train_dqn(env_id: str, config: DQNConfig, run_dir: Path, quiet: bool = False
     state_path = run_dir / "state.pt"
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
-    q = make_network(env_id, config.hidden)
-    target = make_network(env_id, config.hidden)
+    q = make_network(env_id, config.hidden, config.ego_relative)
+    target = make_network(env_id, config.hidden, config.ego_relative)
     optimiser = torch.optim.Adam(q.parameters(), lr=config.learning_rate)
 
     n = config.num_envs
     obs_shape = gym.make(env_id).observation_space.shape
-    task_size = q.net[0].in_features - int(np.prod(obs_shape))
+    task_size = gym.make(env_id, task_obs="vector").observation_space["task"].shape[0]
     buffer = {
         "obs": np.zeros((config.buffer_size, *obs_shape), np.float32),
         "next_obs": np.zeros((config.buffer_size, *obs_shape), np.float32),
         "task": np.zeros((config.buffer_size, task_size), np.float32),
         "action": np.zeros(config.buffer_size, np.int64),
-        "reward": np.zeros(config.buffer_size, np.float32),
+        "reward": np.zeros(config.buffer_size, np.float32),  # n-step discounted sum
+        "discount": np.zeros(config.buffer_size, np.float32),  # gamma ** (steps summed)
     }
     step, stored, updates, episode_returns, resumed_at = 0, 0, 0, [], []
     if state_path.exists():
@@ -178,6 +253,22 @@ def train_dqn(env_id: str, config: DQNConfig, run_dir: Path, quiet: bool = False
     obs, _ = envs.reset(seed=[config.seed * 1_000_003 + step + i for i in range(n)])
     finished = np.zeros(n, dtype=bool)  # NEXT_STEP autoreset: the next step only resets
     running_return = np.zeros(n)
+    pending = [[] for _ in range(n)]  # each env's last steps, not yet n-step transitions
+
+    def store(first: int, window: list, reached: np.ndarray) -> None:
+        """Write ``window[first:]``'s first step as one transition that reaches ``reached``."""
+        nonlocal stored
+        slot = stored % config.buffer_size
+        observation, task, action, _ = window[first]
+        rewards = [r for *_, r in window[first:]]
+        buffer["obs"][slot] = observation
+        buffer["next_obs"][slot] = reached
+        buffer["task"][slot] = task
+        buffer["action"][slot] = action
+        buffer["reward"][slot] = sum(config.gamma**k * r for k, r in enumerate(rewards))
+        buffer["discount"][slot] = config.gamma ** len(rewards)
+        stored += 1
+
     start = time.perf_counter()
     progress = Progress(
         TextColumn(f"[bold]DQN {env_id}"),
@@ -197,25 +288,26 @@ def train_dqn(env_id: str, config: DQNConfig, run_dir: Path, quiet: bool = False
             explore = rng.random(n) < epsilon
             actions[explore] = rng.integers(envs.single_action_space.n, size=explore.sum())
             next_obs, rewards, terminated, truncated, _ = envs.step(actions)
+            done = terminated | truncated
             for i in np.nonzero(~finished)[0]:
-                slot = stored % config.buffer_size
-                buffer["obs"][slot] = obs["observation"][i]
-                buffer["next_obs"][slot] = next_obs["observation"][i]
-                buffer["task"][slot] = obs["task"][i]
-                buffer["action"][slot] = actions[i]
-                buffer["reward"][slot] = rewards[i]
-                stored += 1
+                window = pending[i]
+                window.append((obs["observation"][i], obs["task"][i], actions[i], rewards[i]))
                 running_return[i] += rewards[i]
+                if len(window) == config.n_step:
+                    store(0, window, next_obs["observation"][i])
+                    window.pop(0)
+                if done[i]:  # the horizon: the last steps bootstrap from the final observation
+                    for first in range(len(window)):
+                        store(first, window, next_obs["observation"][i])
+                    window.clear()
+                    episode_returns.append(float(running_return[i]))
             for i in np.nonzero(finished)[0]:
                 running_return[i] = 0.0
-            done = terminated | truncated
-            for i in np.nonzero(done & ~finished)[0]:
-                episode_returns.append(float(running_return[i]))
             finished = done
             obs = next_obs
             step += n
 
-            if stored >= config.learning_starts:
+            for _ in range(config.updates_per_step if stored >= config.learning_starts else 0):
                 _update(q, target, optimiser, buffer, min(stored, config.buffer_size), config, rng)
                 updates += 1
                 if updates % config.target_update_every == 0:
@@ -260,17 +352,19 @@ def _epsilon(config: DQNConfig, step: int) -> float:
 
 
 def _update(q, target, optimiser, buffer, size, config, rng) -> None:
-    """One double-DQN step: ``y = r + gamma * Q_target(s', argmax_a Q(s', a))``."""
+    """One double-DQN step: ``y = R + gamma**k * Q_target(s', argmax_a Q(s', a))``, with ``R``
+    the discounted sum of the ``k`` (at most ``n_step``) rewards between ``s`` and ``s'``."""
     idx = rng.integers(size, size=config.batch_size)
     obs = torch.as_tensor(buffer["obs"][idx])
     next_obs = torch.as_tensor(buffer["next_obs"][idx])
     task = torch.as_tensor(buffer["task"][idx])
     action = torch.as_tensor(buffer["action"][idx])
     reward = torch.as_tensor(buffer["reward"][idx])
+    discount = torch.as_tensor(buffer["discount"][idx])
     with torch.no_grad():
         best = q(next_obs, task).argmax(1, keepdim=True)
         # No termination mask: episodes only end by the time limit, which is bootstrapped.
-        y = reward + config.gamma * target(next_obs, task).gather(1, best).squeeze(1)
+        y = reward + discount * target(next_obs, task).gather(1, best).squeeze(1)
     prediction = q(obs, task).gather(1, action[:, None]).squeeze(1)
     loss = nn.functional.smooth_l1_loss(prediction, y)
     optimiser.zero_grad()
@@ -287,7 +381,7 @@ def write_json_atomic(data: dict, path: Path) -> None:
 def train_expert(env_id: str, config: DQNConfig, run_dir: Path, command: str) -> dict:
     """Train the driving expert of ``env_id`` and install it as the committed checkpoint
     (``basis_bench/experts/checkpoints/<env_id>.pt``) with its provenance JSON."""
-    from basis_bench.experts import checkpoint_path, file_sha256, load_expert
+    from basis_bench.experts import DRIVING_LOOKAHEAD, checkpoint_path, file_sha256, load_expert
     from basis_bench.experts.report import evaluate
 
     torch.set_num_threads(1)  # the simulators in the workers need the cores
@@ -307,9 +401,11 @@ def train_expert(env_id: str, config: DQNConfig, run_dir: Path, command: str) ->
         "final_training_return": result["final_training_return"],
         "resumed_at": result["resumed_at"],
         "versions": package_versions(),
+        "lookahead": DRIVING_LOOKAHEAD,  # what load_expert adds to the network by default
     }
     write_json_atomic(provenance, path.with_suffix(".json"))
-    # Mean return of the greedy expert on each task of the suite, on evaluation seeds.
+    # Mean return of the greedy expert (with its default lookahead) on each task of the suite,
+    # on evaluation seeds.
     space = basis_bench.task_space(env_id)
     provenance["greedy_return"] = {
         name: evaluate(env_id, task, load_expert(env_id, task, None), 10, config.seed).mean

@@ -27,6 +27,12 @@ class QPolicy:
     def kind(self) -> str:
         return "greedy" if self.temperature is None else "boltzmann"
 
+    def start_episode(self, env) -> None:
+        """Pass the episode's env on to a Q-function that plans in it (see DrivingExpert)."""
+        owner = getattr(self.q_function, "__self__", None)
+        if hasattr(owner, "start_episode"):
+            owner.start_episode(env)
+
     def action_probabilities(self, obs) -> np.ndarray:
         q = np.asarray(self.q_function(obs), dtype=np.float64)
         if self.temperature is None:

@@ -32,6 +32,7 @@ from basis_bench.demos import (
     policy_rng,
     write_dataset,
 )
+from basis_bench.demos.collect import start_episode
 from basis_bench.harness.records import atomic_write_json, read_json
 
 __all__ = [
@@ -134,6 +135,7 @@ def rollouts(env_id: str, task: str, policy, seed: int, n: int, on_episode=None)
         for i in range(n):
             s = episode_seed("eval", seed, i)
             obs, _ = env.reset(seed=s)
+            start_episode(act, env)
             rng = policy_rng(s)
             observations, actions, rewards, features, terms, truncs, lane = (
                 [obs],
