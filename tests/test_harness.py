@@ -315,6 +315,8 @@ def test_leaderboard_command_writes_readme_csv_and_plots(tmp_path, agent_file):
     assert cli("leaderboard", "--results", str(tmp_path / "r"), "--out", str(out)) == 0
     readme = (out / "README.md").read_text()
     assert f"## {FRUIT}: value difference" in readme and "IQM" in readme
+    assert f"## {FRUIT}: reward error (MSE)" in readme
+    assert f"## {FRUIT}: reward error (EPIC distance)" in readme
     lines = (out / "leaderboard.csv").read_text().splitlines()
     assert lines[0].startswith("env_id,agent,n_demos") and len(lines) == 3
     assert {p.name for p in (out / "plots").iterdir()} == {

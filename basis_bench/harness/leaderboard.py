@@ -48,6 +48,10 @@ CSV_FIELDS = (
     "normalised_score_mean",
     "reward_pearson_mean",
     "epic_distance_mean",
+    "epic_distance_std",
+    "epic_distance_iqm",
+    "epic_distance_ci_low",
+    "epic_distance_ci_high",
     "behaviour_tv_mean",
     "agent_return_mean",
     "expert_return_mean",
@@ -126,7 +130,7 @@ class Row:
     reward_mse: Stat
     normalised_score: float | None
     reward_pearson: float | None
-    epic_distance: float | None
+    epic_distance: Stat
     behaviour_tv: float | None
     agent_return: float | None
     expert_return: float | None
@@ -139,7 +143,7 @@ class Row:
             "seeds": self.seeds,
             "failed": self.failed,
         }
-        for name in ("value_difference", "reward_mse"):
+        for name in ("value_difference", "reward_mse", "epic_distance"):
             stat: Stat = getattr(self, name)
             out.update(
                 {
@@ -153,7 +157,6 @@ class Row:
         out.update(
             normalised_score_mean=self.normalised_score,
             reward_pearson_mean=self.reward_pearson,
-            epic_distance_mean=self.epic_distance,
             behaviour_tv_mean=self.behaviour_tv,
             agent_return_mean=self.agent_return,
             expert_return_mean=self.expert_return,
@@ -181,7 +184,7 @@ def aggregate(records: list[dict]) -> list[Row]:
                 reward_mse=_stat([m.get("reward_mse") for m in ok]),
                 normalised_score=_mean([m.get("normalised_score") for m in ok]),
                 reward_pearson=_mean([m.get("reward_pearson") for m in ok]),
-                epic_distance=_mean([m.get("epic_distance") for m in ok]),
+                epic_distance=_stat([m.get("epic_distance") for m in ok]),
                 behaviour_tv=_mean([(m.get("behaviour") or {}).get("tv_distance") for m in ok]),
                 agent_return=_mean([m.get("agent_return") for m in ok]),
                 expert_return=_mean([m.get("expert_return") for m in ok]),
@@ -226,7 +229,7 @@ def render_table(rows: list[Row], console: Console, title: str = "basis-bench le
                 row.reward_mse.mean_std(3),
                 row.reward_mse.iqm_ci(3),
                 _fmt(row.reward_pearson),
-                _fmt(row.epic_distance),
+                _fmt(row.epic_distance.mean),
                 _fmt(row.behaviour_tv),
             )
         console.print(table)
@@ -241,7 +244,9 @@ def _markdown(rows: list[Row], records: list[dict]) -> str:
         "with a 95% stratified-bootstrap interval `IQM [low, high]`. **Value difference** is "
         "the expert's mean true return minus the agent policy's (lower is better); **reward "
         "error** is the MSE of the inferred reward against the true reward on held-out expert "
-        "transitions (the paper's metric; `-` for agents without a reward). Demonstrations "
+        "transitions (the paper's metric; `-` for agents without a reward), and the EPIC "
+        "distance between them (0 equivalent up to shaping and scale, 1 opposite; lower is "
+        "better). Demonstrations "
         "count transitions (state-action pairs).",
         "",
     ]
@@ -262,6 +267,7 @@ def _markdown(rows: list[Row], records: list[dict]) -> str:
         for title, attr, digits in (
             ("value difference", "value_difference", 2),
             ("reward error (MSE)", "reward_mse", 3),
+            ("reward error (EPIC distance)", "epic_distance", 3),
         ):
             lines += [f"## {env_id}: {title}", ""]
             lines.append("| agent | " + " | ".join(f"{n} demos" for n in counts) + " |")
