@@ -366,3 +366,17 @@ def test_driving_sweep_or_skip(tmp_path, agent_file):
     assert result.failed == [], record["error"]
     assert record["metrics"]["behaviour"]["kind"] == "lane_occupancy"
     assert record["metrics"]["epic_distance"] is not None
+
+
+def test_a_cached_dataset_of_another_expert_is_collected_again(tmp_path, monkeypatch):
+    from basis_bench.demos import describe_dataset
+    from basis_bench.harness import data
+
+    dataset_id = data.ensure_dataset(FRUIT, "test", 0, 300, tmp_path)
+    created = describe_dataset(dataset_id, root=tmp_path)["created"]
+    assert data.ensure_dataset(FRUIT, "test", 0, 300, tmp_path) == dataset_id
+    assert describe_dataset(dataset_id, root=tmp_path)["created"] == created  # reused
+    current = data.expert_description(FRUIT)
+    monkeypatch.setattr(data, "expert_description", lambda env_id: {**current, "sha256": "new"})
+    assert data.ensure_dataset(FRUIT, "test", 0, 300, tmp_path) == dataset_id
+    assert describe_dataset(dataset_id, root=tmp_path)["expert"]["sha256"] == "new"  # recollected

@@ -78,7 +78,8 @@ def cmd_make(args: argparse.Namespace, console: Console) -> int:
         **expert_provenance(args.env),
         "temperature": "greedy" if policy.temperature is None else policy.temperature,
     }
-    expert = {k: expert[k] for k in ("kind", "temperature", "sha256", "gamma") if k in expert}
+    keys = ("kind", "temperature", "sha256", "gamma", "lookahead")
+    expert = {k: expert[k] for k in keys if k in expert}
     episodes = collect_episodes(
         args.env,
         args.task,

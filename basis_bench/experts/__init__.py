@@ -111,7 +111,7 @@ def expert_provenance(env_id: str) -> dict:
             f"{record['sha256']}: the file was changed or truncated; retrain it with "
             f"`basis-bench experts train --env {env_id}`"
         )
-    return record
+    return {**record, "lookahead": DRIVING_LOOKAHEAD}  # what load_expert uses by default
 
 
 def file_sha256(path: Path) -> str:

@@ -27,6 +27,7 @@ from basis_bench.demos import (
     DatasetNotFoundError,
     Episode,
     default_dataset_id,
+    describe_dataset,
     episode_seed,
     load_demonstrations,
     policy_rng,
@@ -53,12 +54,18 @@ REFERENCE_FORMAT = "basis-bench-reference/1"
 
 
 def expert_description(env_id: str) -> dict:
-    """The dataset description of the env's default demonstrator (kind, temperature, gamma)."""
+    """The dataset description of the env's default demonstrator (kind, temperature, gamma and,
+    for the driving experts, checkpoint sha256 and lookahead)."""
     from basis_bench.experts import expert_provenance, load_expert
 
     expert = load_expert(env_id, "test")
     description = {**expert_provenance(env_id), "temperature": expert.temperature}
-    return {k: description[k] for k in ("kind", "temperature", "gamma") if k in description}
+    return {k: description[k] for k in EXPERT_IDENTITY if k in description}
+
+
+EXPERT_IDENTITY = ("kind", "temperature", "gamma", "sha256", "lookahead")
+"""The expert fields a cached dataset must match to be reused: a retrained checkpoint or another
+lookahead means new demonstrations."""
 
 
 def demo_dataset_id(env_id: str, task: str, seed: int) -> str:
@@ -75,7 +82,11 @@ def ensure_dataset(env_id: str, task: str, seed: int, transitions: int, root: Pa
     force = False
     try:
         load_demonstrations(dataset_id, root=root, env_id=env_id, transitions=transitions)
-        return dataset_id
+        recorded = describe_dataset(dataset_id, root=root)["expert"]
+        current = expert_description(env_id)
+        if all(recorded.get(k) == current.get(k) for k in EXPERT_IDENTITY):
+            return dataset_id
+        force = True  # demonstrations of an earlier expert: collect them again
     except DatasetNotFoundError:
         pass
     except DatasetError:  # too small (or corrupted): collect again and replace it
@@ -218,7 +229,11 @@ def ensure_reference(
     from basis_bench.experts import load_expert, random_policy
 
     json_path, npz_path = _reference_paths(sweep_dir, env_id, task, seed)
-    settings = {"eval_episodes": eval_episodes, "heldout_episodes": heldout_episodes}
+    settings = {
+        "eval_episodes": eval_episodes,
+        "heldout_episodes": heldout_episodes,
+        "expert": expert_description(env_id),  # a retrained expert needs a new reference
+    }
     if json_path.is_file() and npz_path.is_file():
         try:
             data = read_json(json_path)
