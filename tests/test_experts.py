@@ -108,6 +108,23 @@ def test_dqn_trains_resumes_and_saves_weights_only(tmp_path):
     assert train_dqn("BasisRoundabout-v0", longer, tmp_path, quiet=True)["steps"] == 160
 
 
+def test_n_step_transitions_sum_rewards_and_shorten_at_the_horizon(tmp_path):
+    config = DQNConfig(
+        total_steps=84, num_envs=2, n_step=3, learning_starts=10**6, buffer_size=500, seed=1
+    )
+    train_dqn("BasisRoundabout-v0", config, tmp_path, quiet=True)
+    buffer = torch.load(tmp_path / "state.pt", weights_only=True)["buffer"]
+    stored = torch.load(tmp_path / "state.pt", weights_only=True)["stored"]
+    discount = buffer["discount"][:stored].numpy()
+    gamma = config.gamma
+    # Per env: two 20-step episodes and the two steps that only reset (NEXT_STEP autoreset).
+    # Each episode gives 18 full windows, then its last two steps bootstrap sooner.
+    assert stored == 80
+    np.testing.assert_allclose(
+        np.sort(discount), np.sort([gamma**3] * 72 + [gamma**2] * 4 + [gamma] * 4), rtol=1e-6
+    )
+
+
 def test_ego_relative_inputs_are_the_others_minus_the_ego():
     net = make_network("BasisRoundabout-v0", hidden=8, ego_relative=True)
     obs = torch.zeros(1, 5, 5)
