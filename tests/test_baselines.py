@@ -48,8 +48,12 @@ TINY_BATCH = {FRUIT: 32, "BasisHighway-v0": 8, "BasisRoundabout-v0": 8}
 def tiny(label: str, env_id: str) -> dict:
     batch = TINY_BATCH[env_id]
     if label == "mt-irl":
-        return {"irl_batch_size": batch, "pretrain_batch_size": batch,
-                "pretrain_gradient_steps": 4, "pretrain_demo_transitions": 16}
+        return {
+            "irl_batch_size": batch,
+            "pretrain_batch_size": batch,
+            "pretrain_gradient_steps": 4,
+            "pretrain_demo_transitions": 16,
+        }
     config = {"batch_size": batch}
     if label == "iq-learn":  # one vector step of uniform actions, then the soft policy acts
         config["random_steps"] = 16 if env_id == FRUIT else 2
@@ -81,8 +85,12 @@ ROW_B = dict(q=t([LN2, 0.0]), a=1, next_q=t([0.0, 0.0]))
 
 
 def _rows(*rows):
-    return (torch.cat([r["q"] for r in rows]), torch.tensor([r["a"] for r in rows]),
-            torch.cat([r["next_q"] for r in rows]), torch.ones(len(rows), dtype=torch.float64))
+    return (
+        torch.cat([r["q"] for r in rows]),
+        torch.tensor([r["a"] for r in rows]),
+        torch.cat([r["next_q"] for r in rows]),
+        torch.ones(len(rows), dtype=torch.float64),
+    )
 
 
 def test_iq_learn_offline_loss_by_hand():
@@ -120,8 +128,7 @@ def test_iq_learn_termination_and_temperature():
 def test_iq_learn_gradient_reaches_next_q_only_when_passed_live():
     q = t([0.0, 0.0]).requires_grad_()
     next_q = t([LN3, LN3]).requires_grad_()
-    iq_learn_loss(q, torch.tensor([0]), next_q, torch.ones(1, dtype=torch.float64),
-                  **IQ).backward()
+    iq_learn_loss(q, torch.tensor([0]), next_q, torch.ones(1, dtype=torch.float64), **IQ).backward()
     assert next_q.grad is not None and q.grad is not None
     # dL/dQ(s, .) = -1{a} + softmax(Q) + 2 r 1{a} / (4c): at r = -ln6/2, (-1 + 1/2 - ln 6/2, 1/2)
     assert q.grad[0].tolist() == pytest.approx([-0.5 - LN6 / 2, 0.5])
@@ -140,8 +147,15 @@ def test_iq_learn_on_a_tabular_mdp_recovers_the_expert_policy():
     q = torch.zeros(2, 2, requires_grad=True)
     optimizer = torch.optim.Adam([q], lr=0.05)
     for _ in range(1500):
-        loss = iq_learn_loss(q[states], actions, q[actions], torch.ones(len(actions)),
-                             gamma=0.5, alpha=1.0, chi2_c=0.5)
+        loss = iq_learn_loss(
+            q[states],
+            actions,
+            q[actions],
+            torch.ones(len(actions)),
+            gamma=0.5,
+            alpha=1.0,
+            chi2_c=0.5,
+        )
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
@@ -154,12 +168,17 @@ def test_iq_learn_on_a_tabular_mdp_recovers_the_expert_policy():
 def test_iql_reward_target_by_hand():
     # n = 2: y = eta(a) + r(b) - eta(b), eta = log pi - Q^Sh.
     # (ln 0.75 - 1) + 5 - (ln 0.25 - 2) = ln 3 + 6.
-    y = iql_reward_target(t([math.log(0.75), math.log(0.25)]), t([1.0, 2.0]), t([99.0, 5.0]),
-                          torch.tensor([0]))
+    y = iql_reward_target(
+        t([math.log(0.75), math.log(0.25)]), t([1.0, 2.0]), t([99.0, 5.0]), torch.tensor([0])
+    )
     assert y.item() == pytest.approx(LN3 + 6)
     # n = 3, Q^Sh = 0: ln 0.5 + ((1 - ln 0.25) + (3 - ln 0.25)) / 2 = ln 2 + 2.
-    y = iql_reward_target(t([math.log(0.5), math.log(0.25), math.log(0.25)]), t([0.0, 0, 0]),
-                          t([99.0, 1.0, 3.0]), torch.tensor([0]))
+    y = iql_reward_target(
+        t([math.log(0.5), math.log(0.25), math.log(0.25)]),
+        t([0.0, 0, 0]),
+        t([99.0, 1.0, 3.0]),
+        torch.tensor([0]),
+    )
     assert y.item() == pytest.approx(LN2 + 2)
 
 
@@ -167,8 +186,9 @@ def test_iql_shifted_and_q_targets_by_hand():
     next_q = t([1.0, 3.0], [1.0, 3.0])
     shifted = iql_shifted_q_target(next_q, torch.tensor([1.0, 0.0], dtype=torch.float64), 0.5)
     assert shifted.tolist() == [1.5, 0.0]  # gamma * max; nothing after a termination
-    assert iql_q_target(t(2.0, 2.0)[0], next_q, torch.ones(2, dtype=torch.float64),
-                        0.5).tolist() == [3.5, 3.5]
+    assert iql_q_target(
+        t(2.0, 2.0)[0], next_q, torch.ones(2, dtype=torch.float64), 0.5
+    ).tolist() == [3.5, 3.5]
 
 
 # A two-state, two-action MDP worked out on paper: action b moves to state b, gamma = 0.5,
@@ -193,14 +213,20 @@ def test_iql_targets_hold_at_the_true_reward_of_the_worked_example():
     np.testing.assert_allclose(shifted.numpy(), Q_SHIFT[states, actions])
     # E.g. (s0, a0): eta = (1.5 - lse) - 1.5, eta(s0, 1) = (3 - lse) - 2, so
     # y = -lse + r(s0, 1) - (1 - lse) = 1 - 1 = 0 = r(s0, 0): logsumexp cancels.
-    y = iql_reward_target(log_pi[states], torch.tensor(Q_SHIFT)[states],
-                          torch.tensor(R_TRUE)[states], actions)
+    y = iql_reward_target(
+        log_pi[states], torch.tensor(Q_SHIFT)[states], torch.tensor(R_TRUE)[states], actions
+    )
     np.testing.assert_allclose(y.numpy(), R_TRUE[states, actions], atol=1e-12)
     losses = iql_losses(
-        logits=q_true[states], q_shift=torch.tensor(Q_SHIFT)[states],
-        reward=torch.tensor(R_TRUE)[states], q=q_true[states], actions=actions,
-        next_q_target=q_true[actions], reward_target=torch.tensor(R_TRUE)[states],
-        not_terminated=torch.ones(4, dtype=torch.float64), gamma=GAMMA,
+        logits=q_true[states],
+        q_shift=torch.tensor(Q_SHIFT)[states],
+        reward=torch.tensor(R_TRUE)[states],
+        q=q_true[states],
+        actions=actions,
+        next_q_target=q_true[actions],
+        reward_target=torch.tensor(R_TRUE)[states],
+        not_terminated=torch.ones(4, dtype=torch.float64),
+        gamma=GAMMA,
     )
     for name in ("shifted_q", "reward", "q"):  # all three regressions are at their targets
         assert losses[name].item() == pytest.approx(0.0, abs=1e-20)
@@ -236,9 +262,15 @@ def test_iql_iteration_recovers_the_reward_up_to_shaping():
 def test_iql_losses_reach_only_their_own_outputs():
     outs = {k: torch.randn(3, 2, requires_grad=True) for k in ("logits", "q_shift", "reward", "q")}
     nxt, rt = torch.randn(3, 2, requires_grad=True), torch.randn(3, 2, requires_grad=True)
-    losses = iql_losses(**outs, actions=torch.tensor([0, 1, 1]), next_q_target=nxt,
-                        reward_target=rt, not_terminated=torch.ones(3), gamma=0.9,
-                        log_prob_floor=-3.0)
+    losses = iql_losses(
+        **outs,
+        actions=torch.tensor([0, 1, 1]),
+        next_q_target=nxt,
+        reward_target=rt,
+        not_terminated=torch.ones(3),
+        gamma=0.9,
+        log_prob_floor=-3.0,
+    )
     losses["reward"].backward(retain_graph=True)
     assert outs["reward"].grad is not None
     assert all(outs[k].grad is None for k in ("logits", "q_shift", "q"))
@@ -271,9 +303,12 @@ def demos_of(env_id: str, root):
 
 def _test_source(env_id, root):
     """A demonstration source for the tests: the test task's demos for every task."""
+
     def source(task_index, transitions, trajectories):
-        return load_demonstrations(_dataset(env_id, root), root=root, transitions=transitions,
-                                   trajectories=trajectories)
+        return load_demonstrations(
+            _dataset(env_id, root), root=root, transitions=transitions, trajectories=trajectories
+        )
+
     return source
 
 
@@ -289,12 +324,14 @@ def test_every_baseline_implements_the_protocol():
 # ====================================================================== end to end
 def _run(label, env_id, demo_root, tmp_path, env_steps=0, **overrides):
     agent = get_agent_class(BASELINES[label])(env_id, 0, {**tiny(label, env_id), **overrides})
-    suite = make_pretraining_suite(env_id, 64, seed=0,
-                                   demonstration_source=_test_source(env_id, demo_root))
+    suite = make_pretraining_suite(
+        env_id, 64, seed=0, demonstration_source=_test_source(env_id, demo_root)
+    )
     pretrain_or_load(agent, suite, tmp_path)
     assert suite.steps_used == 0  # no baseline pre-trains in the environment
-    problem = make_irl_problem(env_id, demos_of(env_id, demo_root), env_steps=env_steps,
-                               gradient_steps=3)
+    problem = make_irl_problem(
+        env_id, demos_of(env_id, demo_root), env_steps=env_steps, gradient_steps=3
+    )
     agent.fit(problem)
     return agent, problem, suite
 
@@ -342,10 +379,12 @@ def test_iq_learn_reward_is_q_minus_gamma_v_next(demo_root, tmp_path):
     obs, acts, nxt = demos.observations[:9], demos.actions[:9], demos.next_observations[:9]
     q, next_q = agent.q_values(obs), agent.q_values(nxt)
     alpha, gamma = agent.config.alpha, agent.config.gamma
-    v_next = alpha * np.log(np.exp((next_q - next_q.max(1, keepdims=True)) / alpha).sum(1)) \
-        + next_q.max(1)
-    np.testing.assert_allclose(agent.reward(obs, acts, nxt),
-                               q[np.arange(9), acts] - gamma * v_next, rtol=1e-4, atol=1e-6)
+    v_next = alpha * np.log(
+        np.exp((next_q - next_q.max(1, keepdims=True)) / alpha).sum(1)
+    ) + next_q.max(1)
+    np.testing.assert_allclose(
+        agent.reward(obs, acts, nxt), q[np.arange(9), acts] - gamma * v_next, rtol=1e-4, atol=1e-6
+    )
 
 
 def test_bc_learns_the_demonstrated_actions(demo_root):
@@ -364,8 +403,7 @@ def test_iql_trains_all_four_networks(demo_root, tmp_path):
     agent.fit(make_irl_problem(FRUIT, demos_of(FRUIT, demo_root), gradient_steps=2))
     for k, net in agent.nets.items():  # same seed: the same initial networks, then 2 steps
         assert any(not torch.equal(a, b) for a, b in zip(before[k], net.parameters())), k
-    assert set(agent.fit_log[-1]) >= {"classifier_loss", "shifted_q_loss", "reward_loss",
-                                      "q_loss"}
+    assert set(agent.fit_log[-1]) >= {"classifier_loss", "shifted_q_loss", "reward_loss", "q_loss"}
 
 
 # ====================================================================== mt-irl
@@ -387,26 +425,35 @@ def test_mt_irl_needs_demonstrations():
 
 
 @pytest.mark.parametrize("finetune_phi", [True, False])
-def test_mt_irl_pretrains_each_task_and_records_its_demonstrations(demo_root, tmp_path,
-                                                                   finetune_phi):
+def test_mt_irl_pretrains_each_task_and_records_its_demonstrations(
+    demo_root, tmp_path, finetune_phi
+):
     cls = get_agent_class(BASELINES["mt-irl"])
     config = {**tiny("mt-irl", FRUIT), "pretrain_finetune_phi": finetune_phi}
     agent = cls(FRUIT, 0, config)
     untrained = agent._build(3)
-    suite = make_pretraining_suite(FRUIT, 64, seed=0,
-                                   demonstration_source=_test_source(FRUIT, demo_root))
+    suite = make_pretraining_suite(
+        FRUIT, 64, seed=0, demonstration_source=_test_source(FRUIT, demo_root)
+    )
     first = pretrain_or_load(agent, suite, tmp_path)
     assert not first.cached and suite.steps_used == 0
     assert [d["task_index"] for d in agent.pretrain_demonstrations] == [0, 1, 2]
     assert agent.pretrain_demonstration_transitions == 3 * 16
     moved = ~torch.isclose(agent.net.w, untrained.w).all(1)
     assert moved.all()  # 4 steps cycle the 3 tasks: every w_k was trained
-    phi_same = all(torch.equal(a, b) for a, b in
-                   zip(agent.net.phi_head.parameters(), untrained.phi_head.parameters()))
+    phi_same = all(
+        torch.equal(a, b)
+        for a, b in zip(agent.net.phi_head.parameters(), untrained.phi_head.parameters())
+    )
     assert phi_same != finetune_phi
     again = cls(FRUIT, 0, {**config, "irl_gradient_steps": 7})  # an IRL-only field
-    second = pretrain_or_load(again, make_pretraining_suite(
-        FRUIT, 64, seed=0, demonstration_source=_test_source(FRUIT, demo_root)), tmp_path)
+    second = pretrain_or_load(
+        again,
+        make_pretraining_suite(
+            FRUIT, 64, seed=0, demonstration_source=_test_source(FRUIT, demo_root)
+        ),
+        tmp_path,
+    )
     assert second.cached and again.pretrain_demonstrations == agent.pretrain_demonstrations
     assert again.pretrain_gradient_steps == 4
     assert "irl_bc_temperature" in agent.pretrain_key()
@@ -430,7 +477,8 @@ def test_expert_demonstration_source_stores_and_reuses_datasets(tmp_path):
 
 
 def test_iq_learn_with_a_target_network(demo_root, tmp_path):
-    agent, problem, _ = _run("iq-learn", FRUIT, demo_root, tmp_path, env_steps=40,
-                             target_update_interval=2)
+    agent, problem, _ = _run(
+        "iq-learn", FRUIT, demo_root, tmp_path, env_steps=40, target_update_interval=2
+    )
     assert agent.online_used and problem.steps_used > 0
     assert np.isfinite(agent.fit_log[-1]["loss"])
