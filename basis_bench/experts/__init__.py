@@ -44,6 +44,10 @@ DEFAULT_TEMPERATURE = {"BasisFruit-v0": 0.01, "BasisHighway-v0": 0.05, "BasisRou
 DRIVING_LOOKAHEAD = 3
 """Simulator steps a driving expert looks ahead before bootstrapping from its DQN."""
 
+DRIVING_DANGER_LOOKAHEAD = 5
+"""The same where the short search foresees a crash (it then also branches on the second
+action; see :class:`~basis_bench.experts.dqn.DrivingExpert`)."""
+
 DEFAULT = "default"
 
 __all__ = [
@@ -51,7 +55,10 @@ __all__ = [
     "DEFAULT_TEMPERATURE",
     "DRIVING_LOOKAHEAD",
     "QPolicy",
+    "EXPERT_IDENTITY",
+    "expert_description",
     "expert_provenance",
+    "same_expert",
     "load_expert",
     "random_policy",
 ]
@@ -89,8 +96,32 @@ def load_expert(
     config = provenance["config"]
     network = make_network(env_id, config["hidden"], config.get("ego_relative", False))
     network.load_state_dict(torch.load(path, weights_only=True))
-    expert = DrivingExpert(network, env_id, task, lookahead, gamma=config["gamma"])
+    expert = DrivingExpert(
+        network,
+        env_id,
+        task,
+        lookahead,
+        gamma=config["gamma"],
+        danger_lookahead=DRIVING_DANGER_LOOKAHEAD if lookahead else 0,
+    )
     return QPolicy(expert.q_values, temperature)
+
+
+EXPERT_IDENTITY = ("kind", "temperature", "gamma", "sha256", "lookahead")
+"""The fields of an expert's description that a cached demonstration dataset must match to be
+reused: a retrained checkpoint or another lookahead means new demonstrations."""
+
+
+def expert_description(env_id: str, policy: QPolicy) -> dict:
+    """What a dataset records of the demonstrator ``policy`` (from :func:`load_expert` with the
+    default lookahead): the :data:`EXPERT_IDENTITY` fields that apply."""
+    description = {**expert_provenance(env_id), "temperature": policy.temperature}
+    return {k: description[k] for k in EXPERT_IDENTITY if k in description}
+
+
+def same_expert(recorded: dict, current: dict) -> bool:
+    """Whether a dataset's recorded expert is ``current`` (compared on :data:`EXPERT_IDENTITY`)."""
+    return all(recorded.get(k) == current.get(k) for k in EXPERT_IDENTITY)
 
 
 def checkpoint_path(env_id: str) -> Path:

@@ -134,14 +134,23 @@ class DrivingExpert:
     step over the DQN, with the simulator as its model): for each first action ``a``, it steps a
     copy of the episode's env with ``a`` and then the network's greedy actions, ``H`` steps in all,
     and scores ``sum_k gamma^k r_k + gamma^H max_a' Q(s_H, a')`` with ``r_k`` the expert's *own*
-    task reward, whatever task the env itself is scoring. The DQN alone
-    crashes often at the roundabout's merge; a few steps of exact lookahead avoid most of those
-    crashes (``basis-bench experts`` shows both). The env comes from :meth:`start_episode`,
-    which episode collection calls after every reset.
+    task reward, whatever task the env itself is scoring. Where one of these rollouts crashes,
+    the search also branches on the second action and looks ``danger_lookahead`` steps ahead
+    (``Q(a) = max_b`` of the rollout that starts ``a, b``), which finds escapes the DQN's own
+    continuation misses; safe states, the most, cost only the short search. The DQN alone
+    crashes in a large share of roundabout merges; the search avoids nearly all of them
+    (``basis-bench experts`` shows both). The env comes from :meth:`start_episode`, which episode collection
+    calls after every reset.
     """
 
     def __init__(
-        self, network: QNetwork, env_id: str, task: Task, lookahead: int = 0, gamma: float = 0.9
+        self,
+        network: QNetwork,
+        env_id: str,
+        task: Task,
+        lookahead: int = 0,
+        gamma: float = 0.9,
+        danger_lookahead: int | None = None,
     ):
         self.network = network.eval()
         space = basis_bench.task_space(env_id)
@@ -149,6 +158,7 @@ class DrivingExpert:
         self.task = task
         self.task_code = torch.as_tensor(space.vector(task))[None]
         self.lookahead = lookahead
+        self.danger_lookahead = lookahead if danger_lookahead is None else danger_lookahead
         self.gamma = gamma
         self.env = None
 
@@ -169,21 +179,44 @@ class DrivingExpert:
                 "a lookahead expert plans in the episode's env: call start_episode(env) after "
                 "each reset (collect_episodes does), or load it with lookahead=0"
             )
-        return np.array([self._simulate(a) for a in range(self.env.action_space.n)])
+        actions = range(self.env.action_space.n)
+        root = self._copy(self.env)
+        scores, crashes = zip(
+            *(self._rollout(self._copy(root), (a,), self.lookahead) for a in actions)
+        )
+        if not any(crashes):
+            return np.array(scores)
+        # Danger ahead: the DQN's own continuation crashes after some first action. Search every
+        # second action too, and further ahead, so a safe escape the DQN would not take is found.
+        steps = self.danger_lookahead
+        return np.array(
+            [
+                max(self._rollout(self._copy(root), (a, b), steps)[0] for b in actions)
+                for a in actions
+            ]
+        )
 
-    def _simulate(self, first_action: int) -> float:
-        """The lookahead score of ``first_action`` from the env's current state."""
-        sim = copy.deepcopy(self.env)
+    def _copy(self, env: gym.Env) -> gym.Env:
+        sim = copy.deepcopy(env)
         sim.unwrapped._set_task(self.task)  # the copy scores the expert's task, not the env's
-        value, action = 0.0, first_action
-        for k in range(self.lookahead):
-            obs, reward, terminated, truncated, _ = sim.step(action)
+        return sim
+
+    def _rollout(
+        self, sim: gym.Env, first_actions: tuple[int, ...], steps: int
+    ) -> tuple[float, bool]:
+        """Step ``sim`` with ``first_actions`` then the network's greedy actions, ``steps`` in
+        all (at least the first actions); return the discounted return bootstrapped from the
+        network, and whether the ego crashed on the way."""
+        value, crashed, q = 0.0, False, None
+        for k in range(max(steps, len(first_actions))):
+            action = first_actions[k] if k < len(first_actions) else int(np.argmax(q))
+            obs, reward, terminated, truncated, info = sim.step(action)
             value += self.gamma**k * reward
+            crashed = crashed or bool(info.get("crashed"))
             if terminated or truncated:
-                return value
+                return value, crashed
             q = self.network_q_values(obs)
-            action = int(np.argmax(q))
-        return value + self.gamma**self.lookahead * float(q.max())
+        return value + self.gamma ** (k + 1) * float(q.max()), crashed
 
 
 def make_network(env_id: str, hidden: int = 256, ego_relative: bool = False) -> QNetwork:

@@ -56,16 +56,9 @@ REFERENCE_FORMAT = "basis-bench-reference/1"
 def expert_description(env_id: str) -> dict:
     """The dataset description of the env's default demonstrator (kind, temperature, gamma and,
     for the driving experts, checkpoint sha256 and lookahead)."""
-    from basis_bench.experts import expert_provenance, load_expert
+    from basis_bench import experts
 
-    expert = load_expert(env_id, "test")
-    description = {**expert_provenance(env_id), "temperature": expert.temperature}
-    return {k: description[k] for k in EXPERT_IDENTITY if k in description}
-
-
-EXPERT_IDENTITY = ("kind", "temperature", "gamma", "sha256", "lookahead")
-"""The expert fields a cached dataset must match to be reused: a retrained checkpoint or another
-lookahead means new demonstrations."""
+    return experts.expert_description(env_id, experts.load_expert(env_id, "test"))
 
 
 def demo_dataset_id(env_id: str, task: str, seed: int) -> str:
@@ -76,15 +69,14 @@ def ensure_dataset(env_id: str, task: str, seed: int, transitions: int, root: Pa
     """The id of a demonstration dataset under ``root`` holding at least ``transitions``
     (collected and written if missing or too small)."""
     from basis_bench.demos import collect_episodes
-    from basis_bench.experts import load_expert
+    from basis_bench.experts import load_expert, same_expert
 
     dataset_id = demo_dataset_id(env_id, task, seed)
     force = False
     try:
         load_demonstrations(dataset_id, root=root, env_id=env_id, transitions=transitions)
         recorded = describe_dataset(dataset_id, root=root)["expert"]
-        current = expert_description(env_id)
-        if all(recorded.get(k) == current.get(k) for k in EXPERT_IDENTITY):
+        if same_expert(recorded, expert_description(env_id)):
             return dataset_id
         force = True  # demonstrations of an earlier expert: collect them again
     except DatasetNotFoundError:

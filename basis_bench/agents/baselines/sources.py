@@ -25,6 +25,7 @@ from basis_bench.demos import (
     Demonstrations,
     collect_episodes,
     default_dataset_id,
+    describe_dataset,
     load_demonstrations,
     write_dataset,
 )
@@ -41,11 +42,10 @@ def pretraining_demo_seed(seed: int) -> int:
 
 
 def _default_expert(env_id: str, task: str):
-    from basis_bench.experts import expert_provenance, load_expert
+    from basis_bench.experts import expert_description, load_expert
 
     expert = load_expert(env_id, task)
-    description = {**expert_provenance(env_id), "temperature": expert.temperature}
-    return expert, {k: description[k] for k in ("kind", "temperature", "gamma") if k in description}
+    return expert, expert_description(env_id, expert)
 
 
 def expert_demonstration_source(
@@ -66,6 +66,8 @@ def expert_demonstration_source(
             its JSON-ready description with a ``kind`` (default: the env's expert; tests pass a
             random policy for the driving envs, whose experts may not be trained).
     """
+    from basis_bench.experts import same_expert
+
     make_expert = expert or (lambda task: _default_expert(env_id, task))
     collection_seed = pretraining_demo_seed(seed)
 
@@ -78,7 +80,10 @@ def expert_demonstration_source(
         amount = {"transitions": transitions} if transitions else {"trajectories": trajectories}
         force = False
         try:
-            return load_demonstrations(dataset_id, root=root, env_id=env_id, **amount)
+            demos = load_demonstrations(dataset_id, root=root, env_id=env_id, **amount)
+            if same_expert(describe_dataset(dataset_id, root=root)["expert"], description):
+                return demos
+            force = True  # demonstrations of an earlier expert: collect them again
         except DatasetNotFoundError:
             pass
         except DatasetError as error:
@@ -94,6 +99,7 @@ def expert_demonstration_source(
             seed=collection_seed,
             kind="demo",
             progress=progress,
+            workers=1 if env_id == "BasisFruit-v0" else max(1, min(2, os.cpu_count() or 1)),
         )
         try:
             write_dataset(
