@@ -139,8 +139,8 @@ class DrivingExpert:
     (``Q(a) = max_b`` of the rollout that starts ``a, b``), which finds escapes the DQN's own
     continuation misses; safe states, the most, cost only the short search. The DQN alone
     crashes in a large share of roundabout merges; the search avoids nearly all of them
-    (``basis-bench experts`` shows both). The env comes from :meth:`start_episode`, which episode collection
-    calls after every reset.
+    (``basis-bench experts`` shows both). The env comes from :meth:`start_episode`, which
+    episode collection calls after every reset.
     """
 
     def __init__(
