@@ -78,10 +78,11 @@ PROFILES: Mapping[str, Profile] = MappingProxyType(
             description="CI: every agent and env, one seed, tiny budgets (minutes)",
             agents=(ALL_AGENTS,),
             envs=tuple(ENV_IDS),
-            demos=(100,),
+            # Few expert steps: a driving expert searches ahead in the simulator at every step.
+            demos=(30,),
             seeds=(0,),
             budgets=_SMOKE_BUDGETS,
-            eval_episodes=2,
+            eval_episodes=1,
             heldout_episodes=1,
             epic=False,
             # mt-irl's cost is demonstrations of every pre-training task: a few, not 10k each.
