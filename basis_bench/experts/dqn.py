@@ -414,7 +414,7 @@ def write_json_atomic(data: dict, path: Path) -> None:
 def train_expert(env_id: str, config: DQNConfig, run_dir: Path, command: str) -> dict:
     """Train the driving expert of ``env_id`` and install it as the committed checkpoint
     (``basis_bench/experts/checkpoints/<env_id>.pt``) with its provenance JSON."""
-    from basis_bench.experts import DRIVING_LOOKAHEAD, checkpoint_path, file_sha256, load_expert
+    from basis_bench.experts import checkpoint_path, file_sha256, load_expert
     from basis_bench.experts.report import evaluate
 
     torch.set_num_threads(1)  # the simulators in the workers need the cores
@@ -434,14 +434,13 @@ def train_expert(env_id: str, config: DQNConfig, run_dir: Path, command: str) ->
         "final_training_return": result["final_training_return"],
         "resumed_at": result["resumed_at"],
         "versions": package_versions(),
-        "lookahead": DRIVING_LOOKAHEAD,  # what load_expert adds to the network by default
     }
     write_json_atomic(provenance, path.with_suffix(".json"))
-    # Mean return of the greedy expert (with its default lookahead) on each task of the suite,
-    # on evaluation seeds.
+    # Mean return of the trained network alone, greedy, on each task of the suite, on
+    # evaluation seeds (`basis-bench experts` measures the expert with its lookahead search).
     space = basis_bench.task_space(env_id)
     provenance["greedy_return"] = {
-        name: evaluate(env_id, task, load_expert(env_id, task, None), 10, config.seed).mean
+        name: evaluate(env_id, task, load_expert(env_id, task, None, 0), 10, config.seed).mean
         for name, task in space.tasks.items()
     }
     write_json_atomic(provenance, path.with_suffix(".json"))
