@@ -3,7 +3,7 @@
 =======  ==========================================  ==============  =====  ===================
 profile  agents                                      envs            seeds  demonstrations
 =======  ==========================================  ==============  =====  ===================
-smoke    every registered agent                      every env       1      100 (tiny budgets)
+smoke    every registered agent                      every env       1      30 (tiny budgets)
 quick    BASIS, its ablations and the baselines      BasisFruit-v0   3      100, 1000, 10000
 paper    every registered agent                      every env       10     1, 3, 10, ... 10000
 =======  ==========================================  ==============  =====  ===================
