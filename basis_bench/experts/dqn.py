@@ -179,6 +179,8 @@ class DrivingExpert:
                 "a lookahead expert plans in the episode's env: call start_episode(env) after "
                 "each reset (collect_episodes does), or load it with lookahead=0"
             )
+        if not np.any(obs):  # crashed: the absorbing state, where no action matters
+            return self.network_q_values(obs)
         actions = range(self.env.action_space.n)
         root = self._copy(self.env)
         scores, crashes = zip(
