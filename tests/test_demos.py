@@ -291,6 +291,15 @@ def test_same_seed_gives_same_dataset_sha256(episodes, tmp_path):
     assert a["checksum"]["data_sha256"] == b["checksum"]["data_sha256"] == data_sha256(episodes)
 
 
+def test_a_relative_root_works(episodes, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the README's main job stores datasets under results/datasets
+    dataset_id = write_dataset(
+        episodes, env_id=FRUIT, task="test", expert=EXPERT, seed=0, root="results/datasets"
+    )
+    demos = load_demonstrations(dataset_id, root="results/datasets", transitions=10)
+    assert len(demos) == 10 and (tmp_path / "results" / "datasets").is_dir()
+
+
 def test_describe_dataset(written):
     root, dataset_id = written
     description = describe_dataset(dataset_id, root)

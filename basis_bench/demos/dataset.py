@@ -206,10 +206,11 @@ class EvaluationData:
 
 # ====================================================================== paths and ids
 def dataset_root(root: str | os.PathLike | None = None) -> Path:
-    """The datasets root: ``root``, else ``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``."""
+    """The datasets root: ``root``, else ``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``,
+    made absolute (Minari joins a relative data path onto itself)."""
     if root is None:
         root = os.environ.get("MINARI_DATASETS_PATH") or DEFAULT_ROOT
-    return Path(root).expanduser()
+    return Path(root).expanduser().absolute()
 
 
 def default_dataset_id(env_id: str, task: TaskSpec, expert: Mapping, seed: int) -> str:
