@@ -82,8 +82,8 @@ class BasisConfig(AgentConfig):
 
     Network shapes are the paper's appendix. The paper gives no optimisation hyperparameters; the
     defaults are common DQN/soft-Q choices (Adam, Polyak targets at 0.005, epsilon-greedy
-    exploration decaying over the first 30 %), with the discount of each env's expert (Fruit's
-    planner 0.95, the driving DQN experts 0.9), sized to the measured cost of an update on this
+    exploration decaying over the first 30 %), with discount 0.95 on Fruit and, on the driving
+    envs, the driving DQN experts' 0.9, sized to the measured cost of an update on this
     machine (Fruit: ~12 ms per batch-256 update on one core). Fields prefixed ``irl_`` or
     ``act_`` are used only by ``fit`` / ``act`` and are left out of the pre-training cache key.
     """

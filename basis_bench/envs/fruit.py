@@ -32,8 +32,15 @@ FRUIT_TASKS = TaskSpace(
         ({"red": 0.0, "orange": 1.0, "green": 0.0}, {}),
         ({"red": 0.0, "orange": 0.0, "green": 1.0}, {}),
     ),
-    test_specs=(({"red": 0.8, "orange": 0.2, "green": 0.0}, {}),),
+    # Not the paper's red 0.8 / orange 0.2: an expert for those weights does no better than the
+    # red-only pre-training expert (see BasisFruitEnv), so that task would ask for no behaviour
+    # of its own.
+    test_specs=(({"red": 0.6, "orange": 0.4, "green": 0.0}, {}),),
 )
+
+PAPER_TEST_WEIGHTS = {"red": 0.8, "orange": 0.2, "green": 0.0}
+"""The paper's Fruit test weights, as a task: ``gym.make("BasisFruit-v0", task={"weights":
+PAPER_TEST_WEIGHTS})``."""
 
 
 class Fruit(Ball):
@@ -70,7 +77,13 @@ class BasisFruitEnv(MultiTaskMixin, MiniGridEnv):
     **Reward**: ``weights . reward_features`` with reward terms ``(red, orange, green)``: the
     feature of a colour is 1 on the step a fruit of that colour is picked, else 0. Pre-training
     tasks ``train/0-2`` reward one colour each with weight 1; the test task ``test`` weighs red
-    0.8, orange 0.2, green 0.
+    0.6, orange 0.4, green 0: its expert picks about 70 % red and 28 % orange fruit and clearly
+    out-scores every single-colour expert (``basis-bench experts``). The paper's test weights,
+    red 0.8 and orange 0.2 (:data:`PAPER_TEST_WEIGHTS`), are not the suite's: an orange is then
+    worth a detour only when it is about 4 steps nearer than all 3 reds, which is rare, and an
+    expert for them scores no better than the red-only expert of ``train/0`` (measured: -0.1,
+    95 % interval [-1.4, +1.1], over 20 paired episodes), so that test task would ask for no
+    behaviour that pre-training had not already shown.
 
     **Termination**: never; **truncation** after ``max_steps`` (256) steps.
 

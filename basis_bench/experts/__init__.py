@@ -6,7 +6,7 @@ env                    expert                                          default d
 BasisFruit-v0          shortest-path planner on the observed grid      Boltzmann, T = 0.01
 BasisHighway-v0        task-conditioned double DQN (committed weights)  Boltzmann, T = 0.05
                        + 3-step lookahead in the simulator
-BasisRoundabout-v0     as BasisHighway-v0                              Boltzmann, T = 0.05
+BasisRoundabout-v0     as BasisHighway-v0, 5-step lookahead            Boltzmann, T = 0.05
 =====================  ==============================================  ===================
 
 Demonstrations default to a Boltzmann expert, ``softmax(Q / T)``, because that is the
@@ -32,7 +32,7 @@ from pathlib import Path
 import torch
 
 import basis_bench
-from basis_bench.experts.fruit_planner import FruitPlanner
+from basis_bench.experts.fruit_planner import PLANNER_GAMMA, FruitPlanner
 from basis_bench.experts.policy import QPolicy, random_policy
 from basis_bench.tasks import TaskSpec
 
@@ -41,12 +41,14 @@ CHECKPOINT_DIR = Path(__file__).parent / "checkpoints"
 DEFAULT_TEMPERATURE = {"BasisFruit-v0": 0.01, "BasisHighway-v0": 0.05, "BasisRoundabout-v0": 0.05}
 """The Boltzmann temperature of each env's default demonstrator."""
 
-DRIVING_LOOKAHEAD = 3
-"""Simulator steps a driving expert looks ahead before bootstrapping from its DQN."""
+DRIVING_LOOKAHEAD = {"BasisHighway-v0": 3, "BasisRoundabout-v0": 5}
+"""Simulator steps a driving expert looks ahead before bootstrapping from its DQN. Roundabout
+looks further everywhere: with 3 steps its expert still crashed in one merge of 20 and did not
+clearly beat the best pre-training expert."""
 
 DRIVING_DANGER_LOOKAHEAD = 5
-"""The same where the short search foresees a crash (it then also branches on the second
-action; see :class:`~basis_bench.experts.dqn.DrivingExpert`)."""
+"""The same where that search foresees a crash (it then also branches on the second action; see
+:class:`~basis_bench.experts.dqn.DrivingExpert`)."""
 
 DEFAULT = "default"
 
@@ -68,15 +70,16 @@ def load_expert(
     env_id: str,
     task: TaskSpec,
     temperature: float | None | str = DEFAULT,
-    lookahead: int = DRIVING_LOOKAHEAD,
+    lookahead: int | str = DEFAULT,
 ) -> QPolicy:
     """The expert policy for ``task`` of ``env_id``.
 
     Arguments:
         temperature: ``"default"`` (the env's :data:`DEFAULT_TEMPERATURE`), a positive number
             (Boltzmann) or ``None`` (greedy).
-        lookahead: a driving expert's simulator lookahead in steps (0: the DQN alone); unused by
-            the Fruit planner.
+        lookahead: a driving expert's simulator lookahead in steps: ``"default"`` (the env's
+            :data:`DRIVING_LOOKAHEAD`), a number, or 0 for the DQN alone; unused by the Fruit
+            planner.
     """
     space = basis_bench.task_space(env_id)
     task = space.task(task)
@@ -85,6 +88,9 @@ def load_expert(
     if env_id == "BasisFruit-v0":
         return QPolicy(FruitPlanner(task).q_values, temperature)
     from basis_bench.experts.dqn import DrivingExpert, make_network
+
+    if lookahead == DEFAULT:
+        lookahead = DRIVING_LOOKAHEAD[env_id]
 
     path = checkpoint_path(env_id)
     if not path.exists():
@@ -132,7 +138,7 @@ def expert_provenance(env_id: str) -> dict:
     """What an expert is and where it came from: kind, and for trained experts the checkpoint's
     sha256, command, seed, config, versions and returns (checked against the file)."""
     if env_id == "BasisFruit-v0":
-        return {"kind": "planner", "module": FruitPlanner.__module__, "gamma": 0.95}
+        return {"kind": "planner", "module": FruitPlanner.__module__, "gamma": PLANNER_GAMMA}
     path = checkpoint_path(env_id)
     record = json.loads(path.with_suffix(".json").read_text())
     digest = file_sha256(path)
@@ -142,7 +148,7 @@ def expert_provenance(env_id: str) -> dict:
             f"{record['sha256']}: the file was changed or truncated; retrain it with "
             f"`basis-bench experts train --env {env_id}`"
         )
-    return {**record, "lookahead": DRIVING_LOOKAHEAD}  # what load_expert uses by default
+    return {**record, "lookahead": DRIVING_LOOKAHEAD[env_id]}  # what load_expert uses by default
 
 
 def file_sha256(path: Path) -> str:

@@ -7,7 +7,13 @@ and ``Q(s, a) = r(s, a) + gamma * V(s')`` for the deterministic successor ``s'``
 random and ignored; a picked fruit frees its cell). The expert acts greedily on Q, or samples
 ``softmax(Q / temperature)`` (see :mod:`basis_bench.experts.policy`).
 
-The planner looks one fruit ahead, so it is strong but not optimal over a whole episode.
+The planner looks one fruit ahead, so it is strong but not optimal over a whole episode. Its
+discount prices time rather than modelling the episode (which is undiscounted, 256 steps long): it
+prefers a fruit of weight ``w_o`` to one of weight ``w_r > w_o`` that is ``k`` steps nearer when
+``k > ln(w_r / w_o) / ln(1 / gamma)``. With ``gamma = 0.8`` that is close to the break-even
+``k = (w_r - w_o) / (0.2 w_r)`` of a collector picking 0.2 fruits per step (as the single-colour
+experts do): 1.8 against 1.7 steps on the test task (red 0.6, orange 0.4). With 0.95 it was 8
+steps, and the test expert then scored below the red-only expert on its own task.
 """
 
 from __future__ import annotations
@@ -24,6 +30,9 @@ TURN_LEFT, TURN_RIGHT, FORWARD, PICKUP = 0, 1, 2, 3
 DIRECTIONS = ((1, 0), (0, 1), (-1, 0), (0, -1))  # MiniGrid: right, down, left, up
 UNREACHABLE = 10**6
 
+PLANNER_GAMMA = 0.8
+"""The planner's discount (see the module docstring for why 0.8)."""
+
 
 class FruitPlanner:
     """Q-values of the Fruit-Picking grid for one task, by shortest-path planning.
@@ -35,7 +44,7 @@ class FruitPlanner:
 
     n_actions = 4
 
-    def __init__(self, task: Task, gamma: float = 0.95):
+    def __init__(self, task: Task, gamma: float = PLANNER_GAMMA):
         self.weights = np.array([task.weights[c] for c in FRUIT_COLOURS])
         self.gamma = gamma
 
