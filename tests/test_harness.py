@@ -380,3 +380,39 @@ def test_a_cached_dataset_of_another_expert_is_collected_again(tmp_path, monkeyp
     monkeypatch.setattr(data, "expert_description", lambda env_id: {**current, "sha256": "new"})
     assert data.ensure_dataset(FRUIT, "test", 0, 300, tmp_path) == dataset_id
     assert describe_dataset(dataset_id, root=tmp_path)["expert"]["sha256"] == "new"  # recollected
+
+
+def test_records_and_datasets_of_another_task_definition_are_redone(
+    tmp_path, agent_file, monkeypatch
+):
+    """A suite's test task redefined (new weights) makes earlier records stale and earlier
+    demonstrations of that task be collected again."""
+    import dataclasses
+
+    import basis_bench
+    import basis_bench.demos
+    from basis_bench.harness import data
+    from basis_bench.harness import spec as spec_module
+    from basis_bench.harness.sweep import plan_sweep
+
+    sweep_spec = tiny_spec([f"{agent_file}:SlowAgent"], demos=(20,))
+    sweep = tmp_path / "sweep"
+    run_sweep(sweep_spec, sweep, console=Console(quiet=True), progress=False)
+    assert [reason for _, reason in plan_sweep(sweep_spec, sweep, check=False)[0]] == []
+    data.ensure_dataset(FRUIT, "test", 0, 300, tmp_path)
+
+    space = basis_bench.task_space(FRUIT)
+    redefined = dataclasses.replace(space, test_specs=(({"red": 1, "orange": 0, "green": 0}, {}),))
+    monkeypatch.setattr(spec_module, "task_space", lambda env_id: redefined)
+    monkeypatch.setattr(data, "task_space", lambda env_id: redefined)
+    assert [reason for _, reason in plan_sweep(sweep_spec, sweep, check=False)[0]] == ["stale"]
+    collections = []
+    collect = basis_bench.demos.collect_episodes
+
+    def counted_collect(*args, **kwargs):
+        collections.append(1)
+        return collect(*args, **kwargs)
+
+    monkeypatch.setattr(basis_bench.demos, "collect_episodes", counted_collect)
+    data.ensure_dataset(FRUIT, "test", 0, 300, tmp_path)
+    assert collections == [1]

@@ -34,6 +34,7 @@ from basis_bench.demos import (
     write_dataset,
 )
 from basis_bench.demos.collect import start_episode
+from basis_bench.envs import task_space
 from basis_bench.harness.records import atomic_write_json, read_json
 
 __all__ = [
@@ -75,10 +76,13 @@ def ensure_dataset(env_id: str, task: str, seed: int, transitions: int, root: Pa
     force = False
     try:
         load_demonstrations(dataset_id, root=root, env_id=env_id, transitions=transitions)
-        recorded = describe_dataset(dataset_id, root=root)["expert"]
-        if same_expert(recorded, expert_description(env_id)):
+        recorded = describe_dataset(dataset_id, root=root)
+        current_task = task_space(env_id).task(task).to_dict()
+        if same_expert(recorded["expert"], expert_description(env_id)) and (
+            recorded["task"] == current_task
+        ):
             return dataset_id
-        force = True  # demonstrations of an earlier expert: collect them again
+        force = True  # demonstrations of an earlier expert or task definition: collect again
     except DatasetNotFoundError:
         pass
     except DatasetError:  # too small (or corrupted): collect again and replace it

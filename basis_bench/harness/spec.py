@@ -18,7 +18,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from basis_bench.agents.protocol import DEFAULT_BUDGETS, Budgets
-from basis_bench.envs import ENV_IDS
+from basis_bench.envs import ENV_IDS, task_space
 
 __all__ = [
     "MAX_DEMONSTRATIONS",
@@ -191,8 +191,13 @@ class SweepSpec:
         )
 
     def cell_settings(self, cell: Cell) -> dict:
-        """Everything a cell's result depends on besides the cell itself."""
+        """Everything a cell's result depends on besides the cell itself (the task's definition
+        and the demonstrator included, so a record made before either changed is stale)."""
+        from basis_bench.harness.data import expert_description
+
         return {
+            "task": task_space(cell.env_id).task(cell.task).to_dict(),
+            "expert": expert_description(cell.env_id),
             "budgets": budgets_to_dict(self.budgets_for(cell.env_id)),
             "eval_episodes": self.eval_episodes,
             "heldout_episodes": self.heldout_episodes,
