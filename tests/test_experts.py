@@ -174,9 +174,9 @@ def test_paired_difference_interval():
     assert not paired_difference(a, a)["clearly_better"]
 
 
-def test_experts_report_command(capsys):
+def test_experts_report_command(capsys, tmp_path):
     args = ["experts", "--envs", "BasisFruit-v0", "--episodes", "2", "--workers", "1", "--json"]
-    assert main(args) == 0
+    assert main([*args, "--cache", str(tmp_path)]) == 0
     (report,) = json.loads(capsys.readouterr().out)
     names = [row["policy"] for row in report["rows"]]
     assert names[:3] == ["expert test (T=0.01)", "expert test (greedy)", "random"]
@@ -185,6 +185,31 @@ def test_experts_report_command(capsys):
     assert report["expert_minus_random"]["clearly_better"] in (True, False)
     low, high = report["expert_minus_best_pretraining_expert"]["ci95"]
     assert low <= report["expert_minus_best_pretraining_expert"]["mean"] <= high
+
+
+def test_experts_report_rows_are_cached_and_resumed(tmp_path, monkeypatch):
+    from basis_bench.experts import report as report_module
+
+    measured = []
+    evaluate = report_module.evaluate
+
+    def counted_evaluate(env_id, task, policy, *args, **kwargs):
+        measured.append(getattr(policy, "temperature", "random"))
+        return evaluate(env_id, task, policy, *args, **kwargs)
+
+    monkeypatch.setattr(report_module, "evaluate", counted_evaluate)
+    first = report_module.expert_report("BasisFruit-v0", episodes=2, cache_dir=tmp_path)
+    assert len(measured) == len(first["rows"]) == 6
+    rows = sorted((tmp_path / "BasisFruit-v0").glob("*.json"))
+    assert len(rows) == 6
+    rows[0].write_text(rows[0].read_text()[:50])  # an interrupted write or a damaged file
+    measured.clear()
+    again = report_module.expert_report("BasisFruit-v0", episodes=2, cache_dir=tmp_path)
+    assert len(measured) == 1 and again["rows"] == first["rows"]
+    measured.clear()
+    monkeypatch.setitem(experts.DEFAULT_TEMPERATURE, "BasisFruit-v0", 0.5)
+    report_module.expert_report("BasisFruit-v0", episodes=2, cache_dir=tmp_path)
+    assert measured == [0.5, 0.5, 0.5, 0.5]  # the rows of the changed demonstrator only
 
 
 def test_interrupted_dqn_resumes_from_its_checkpoint(tmp_path, monkeypatch):

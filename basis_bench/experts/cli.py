@@ -1,6 +1,7 @@
 """The ``basis-bench experts`` commands::
 
 basis-bench experts [--envs ID,...] [--episodes 20] [--seed 0] [--workers N] [--json]
+                    [--cache DIR | --no-cache]
 basis-bench experts train --env BasisHighway-v0 [--steps N] [--seed 0] [--run-dir DIR]
 """
 
@@ -38,6 +39,14 @@ def add_experts_commands(commands: argparse._SubParsersAction) -> None:
         help="rollout processes (default: one per core; the same returns with any number)",
     )
     experts.add_argument("--json", action="store_true", help="print the report as JSON")
+    experts.add_argument(
+        "--cache",
+        type=Path,
+        default=None,
+        help="where each row's returns are kept, so an interrupted report resumes "
+        "(default .cache/expert-report)",
+    )
+    experts.add_argument("--no-cache", action="store_true", help="measure every row again")
     experts.set_defaults(run=cmd_experts)
     sub = experts.add_subparsers(dest="experts_command")
     train = sub.add_parser("train", help="train a driving expert and install its checkpoint")
@@ -53,8 +62,9 @@ def add_experts_commands(commands: argparse._SubParsersAction) -> None:
 
 
 def cmd_experts(args: argparse.Namespace, console: Console) -> int:
-    from basis_bench.experts.report import expert_report
+    from basis_bench.experts.report import DEFAULT_CACHE, expert_report
 
+    cache_dir = None if args.no_cache else (args.cache or DEFAULT_CACHE)
     reports = []
     for env_id in args.envs:
         with console.status(f"evaluating the experts of {env_id} ...") as status:
@@ -63,6 +73,7 @@ def cmd_experts(args: argparse.Namespace, console: Console) -> int:
                 episodes=args.episodes,
                 seed=args.seed,
                 workers=args.workers,
+                cache_dir=cache_dir,
                 on_row=lambda row, env_id=env_id: status.update(
                     f"{env_id}: {row['policy']} {row['mean']:.2f}"
                 ),

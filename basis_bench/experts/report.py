@@ -8,17 +8,34 @@ test-task expert must clear to show that the test task asks for behaviour of its
 Every policy is rolled out from the same evaluation seeds, so two policies' returns are paired
 episode by episode (same initial traffic or fruit layout). The expert *clearly* beats another
 policy when the 95% interval of the mean paired difference lies above zero.
+
+A driving report takes about an hour on 2 cores, so each row's returns are cached (one JSON file
+per row, written atomically, keyed by everything the returns depend on): an interrupted report
+resumes at the first row it had not finished, and a changed expert recomputes only its rows.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 import basis_bench
 from basis_bench.demos.collect import collect_episodes
-from basis_bench.experts import DEFAULT_TEMPERATURE, load_expert, random_policy
+from basis_bench.experts import (
+    DEFAULT_TEMPERATURE,
+    DRIVING_DANGER_LOOKAHEAD,
+    DRIVING_LOOKAHEAD,
+    expert_provenance,
+    load_expert,
+    random_policy,
+)
+
+DEFAULT_CACHE = Path(".cache") / "expert-report"
+"""Where ``basis-bench experts`` keeps each row's returns (``--cache``)."""
 
 
 @dataclass(frozen=True)
@@ -42,6 +59,7 @@ class PolicyReturn:
             "mean": self.mean,
             "std": self.std,
             "episodes": len(self.returns),
+            "returns": list(self.returns),
         }
 
 
@@ -71,30 +89,44 @@ def paired_difference(a: PolicyReturn, b: PolicyReturn) -> dict:
 
 
 def expert_report(
-    env_id: str, episodes: int = 20, seed: int = 0, on_row=None, workers: int = 1
+    env_id: str,
+    episodes: int = 20,
+    seed: int = 0,
+    on_row=None,
+    workers: int = 1,
+    cache_dir: Path | None = None,
 ) -> dict:
     """The rows of ``basis-bench experts`` for one env (``on_row(row)`` is called as each is
-    measured, for progress)."""
+    measured, for progress). With ``cache_dir``, rows measured before are read from there."""
     space = basis_bench.task_space(env_id)
     test = space.test[0]
-    references = [
-        (f"expert {test.name} (T={DEFAULT_TEMPERATURE[env_id]:g})", load_expert(env_id, test)),
-        (f"expert {test.name} (greedy)", load_expert(env_id, test, temperature=None)),
-        ("random", random_policy(gym_action_count(env_id))),
+    temperature = DEFAULT_TEMPERATURE[env_id]
+    lookahead = DRIVING_LOOKAHEAD.get(env_id, 0)
+    # (row name, expert task or None for random, temperature, lookahead)
+    plan = [
+        (f"expert {test.name} (T={temperature:g})", test, temperature, lookahead),
+        (f"expert {test.name} (greedy)", test, None, lookahead),
+        ("random", None, None, 0),
     ]
     if env_id != "BasisFruit-v0":  # what the lookahead adds to the driving DQN
-        references.append(
-            (f"expert {test.name} (DQN alone, greedy)", load_expert(env_id, test, None, 0))
-        )
-    others = [(f"expert {t.name}", load_expert(env_id, t)) for t in space.train]
+        plan.append((f"expert {test.name} (DQN alone, greedy)", test, None, 0))
+    first_other = len(plan)
+    plan += [(f"expert {t.name}", t, temperature, lookahead) for t in space.train]
     results, rows = [], []
-    for name, policy in references + others:
-        result = evaluate(env_id, test, policy, episodes, seed, workers)
+    for name, task, row_temperature, row_lookahead in plan:
+        key = _row_key(env_id, test, task, row_temperature, row_lookahead, episodes, seed)
+        result = _read_row(cache_dir, env_id, key)
+        if result is None:
+            if task is None:
+                policy = random_policy(gym_action_count(env_id))
+            else:
+                policy = load_expert(env_id, task, row_temperature, row_lookahead)
+            result = evaluate(env_id, test, policy, episodes, seed, workers)
+            _write_row(cache_dir, env_id, key, result)
         results.append(result)
         rows.append({**result.to_dict(), "policy": name})
         if on_row is not None:
             on_row(rows[-1])
-    first_other = len(references)
     best = first_other + int(np.argmax([r.mean for r in results[first_other:]]))
     versus_random = paired_difference(results[0], results[2])
     versus_best = paired_difference(results[0], results[best])
@@ -116,3 +148,55 @@ def gym_action_count(env_id: str) -> int:
     import gymnasium as gym
 
     return int(gym.make(env_id).action_space.n)
+
+
+def _row_key(env_id, test, task, temperature, lookahead, episodes, seed) -> dict:
+    """Everything a row's returns depend on (the random row: no expert)."""
+    key = {
+        "format": 1,
+        "basis_bench": basis_bench.__version__,
+        "env_id": env_id,
+        "scored_on": test.to_dict(),
+        "episodes": episodes,
+        "seed": seed,
+    }
+    if task is None:
+        return {**key, "policy": "random"}
+    provenance = expert_provenance(env_id)
+    policy = {
+        "task": task.to_dict(),
+        "temperature": temperature,
+        **{k: provenance[k] for k in ("kind", "gamma", "sha256") if k in provenance},
+        "lookahead": lookahead,
+        "danger_lookahead": DRIVING_DANGER_LOOKAHEAD if lookahead else 0,
+    }
+    return {**key, "policy": policy}
+
+
+def _row_path(cache_dir: Path, env_id: str, key: dict) -> Path:
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
+    return Path(cache_dir) / env_id / f"{digest}.json"
+
+
+def _read_row(cache_dir: Path | None, env_id: str, key: dict) -> PolicyReturn | None:
+    """The cached returns of a row, or None (no cache, not measured yet, unreadable, or the file
+    is of another key)."""
+    if cache_dir is None:
+        return None
+    path = _row_path(cache_dir, env_id, key)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if data.get("key") != key or len(data.get("returns", ())) != key["episodes"]:
+        return None
+    return PolicyReturn(data["policy"], tuple(float(r) for r in data["returns"]))
+
+
+def _write_row(cache_dir: Path | None, env_id: str, key: dict, result: PolicyReturn) -> None:
+    if cache_dir is None:
+        return
+    from basis_bench.harness.records import atomic_write_json
+
+    data = {"key": key, "policy": result.policy, "returns": list(result.returns)}
+    atomic_write_json(_row_path(cache_dir, env_id, key), data)
