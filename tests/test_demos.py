@@ -82,7 +82,7 @@ def test_episodes_are_whole_and_consistent(episodes):
         assert not episode.terminations.any()
         assert episode.truncations.tolist() == [False] * (HORIZON - 1) + [True]
         assert episode.seed == episode_seed("demo", 0, i)
-        np.testing.assert_allclose(episode.rewards, episode.reward_features @ [0.6, 0.4, 0.0])
+        np.testing.assert_allclose(episode.rewards, episode.reward_features @ [0.65, 0.35, 0.0])
         assert not episode.actions.flags.writeable
 
 
@@ -175,7 +175,7 @@ def test_round_trip_with_our_loaders_and_minari(episodes, written, monkeypatch):
     assert not demos.observations.flags.writeable
 
     truth = load_evaluation_data(dataset_id, root=root)
-    assert truth.task.weights == {"red": 0.6, "orange": 0.4, "green": 0.0}
+    assert truth.task.weights == {"red": 0.65, "orange": 0.35, "green": 0.0}
     np.testing.assert_array_equal(truth.rewards, np.concatenate([e.rewards for e in episodes]))
     np.testing.assert_array_equal(
         truth.reward_features, np.concatenate([e.reward_features for e in episodes])

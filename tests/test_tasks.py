@@ -32,7 +32,7 @@ def test_suites_are_explicit_and_complete(env_id):
 
 def test_paper_tasks():
     fruit = basis_bench.task_space("BasisFruit-v0")
-    assert fruit.task("test").weights == {"red": 0.6, "orange": 0.4, "green": 0.0}
+    assert fruit.task("test").weights == {"red": 0.65, "orange": 0.35, "green": 0.0}
     assert [t.weights for t in fruit.train] == [
         {"red": 1.0, "orange": 0.0, "green": 0.0},
         {"red": 0.0, "orange": 1.0, "green": 0.0},

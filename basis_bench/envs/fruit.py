@@ -35,7 +35,7 @@ FRUIT_TASKS = TaskSpace(
     # Not the paper's red 0.8 / orange 0.2: an expert for those weights does no better than the
     # red-only pre-training expert (see BasisFruitEnv), so that task would ask for no behaviour
     # of its own.
-    test_specs=(({"red": 0.6, "orange": 0.4, "green": 0.0}, {}),),
+    test_specs=(({"red": 0.65, "orange": 0.35, "green": 0.0}, {}),),
 )
 
 PAPER_TEST_WEIGHTS = {"red": 0.8, "orange": 0.2, "green": 0.0}
@@ -77,9 +77,11 @@ class BasisFruitEnv(MultiTaskMixin, MiniGridEnv):
     **Reward**: ``weights . reward_features`` with reward terms ``(red, orange, green)``: the
     feature of a colour is 1 on the step a fruit of that colour is picked, else 0. Pre-training
     tasks ``train/0-2`` reward one colour each with weight 1; the test task ``test`` weighs red
-    0.6, orange 0.4, green 0: its expert picks about 70 % red and 28 % orange fruit and clearly
-    out-scores every single-colour expert (``basis-bench experts``). The paper's test weights,
-    red 0.8 and orange 0.2 (:data:`PAPER_TEST_WEIGHTS`), are not the suite's: an orange is then
+    0.65, orange 0.35, green 0: its expert picks about 80 % red and 20 % orange fruit, the
+    behaviour the paper describes, and clearly out-scores every single-colour expert
+    (``basis-bench experts``; ``benchmarks/fruit_test_weights.py`` compares weightings). The
+    paper's test weights, red 0.8 and orange 0.2 (:data:`PAPER_TEST_WEIGHTS`), are not the
+    suite's: an orange is then
     worth a detour only when it is about 4 steps nearer than all 3 reds, which is rare, and an
     expert for them scores no better than the red-only expert of ``train/0`` (measured: -0.1,
     95 % interval [-1.4, +1.1], over 20 paired episodes), so that test task would ask for no

@@ -12,8 +12,9 @@ discount prices time rather than modelling the episode (which is undiscounted, 2
 prefers a fruit of weight ``w_o`` to one of weight ``w_r > w_o`` that is ``k`` steps nearer when
 ``k > ln(w_r / w_o) / ln(1 / gamma)``. With ``gamma = 0.8`` that is close to the break-even
 ``k = (w_r - w_o) / (0.2 w_r)`` of a collector picking 0.2 fruits per step (as the single-colour
-experts do): 1.8 against 1.7 steps on the test task (red 0.6, orange 0.4). With 0.95 it was 8
-steps, and the test expert then scored below the red-only expert on its own task.
+experts do): 2.8 against 2.3 steps on the test task (red 0.65, orange 0.35). With 0.95 it is 12
+steps: planned so, the experts for red/orange 0.8/0.2, 0.7/0.3 and 0.6/0.4 all scored no better
+than the red-only expert on their own rewards.
 """
 
 from __future__ import annotations
