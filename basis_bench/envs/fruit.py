@@ -81,11 +81,11 @@ class BasisFruitEnv(MultiTaskMixin, MiniGridEnv):
     behaviour the paper describes, and clearly out-scores every single-colour expert
     (``basis-bench experts``; ``benchmarks/fruit_test_weights.py`` compares weightings). The
     paper's test weights, red 0.8 and orange 0.2 (:data:`PAPER_TEST_WEIGHTS`), are not the
-    suite's: an orange is then
-    worth a detour only when it is about 4 steps nearer than all 3 reds, which is rare, and an
-    expert for them scores no better than the red-only expert of ``train/0`` (measured: -0.1,
-    95 % interval [-1.4, +1.1], over 20 paired episodes), so that test task would ask for no
-    behaviour that pre-training had not already shown.
+    suite's: an orange is then worth a detour only when it is about 4 steps nearer than all 3
+    reds, which is rare, and an expert for them picks 91 % red fruit and scores no better than
+    the red-only expert of ``train/0`` (measured: -0.1, 95 % interval [-1.4, +1.1], over 20
+    paired episodes), so that test task would ask for no behaviour that pre-training had not
+    already shown.
 
     **Termination**: never; **truncation** after ``max_steps`` (256) steps.
 
