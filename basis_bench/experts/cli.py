@@ -39,14 +39,15 @@ def add_experts_commands(commands: argparse._SubParsersAction) -> None:
         help="rollout processes (default: one per core; the same returns with any number)",
     )
     experts.add_argument("--json", action="store_true", help="print the report as JSON")
-    experts.add_argument(
+    cache = experts.add_mutually_exclusive_group()
+    cache.add_argument(
         "--cache",
         type=Path,
         default=None,
         help="where each row's returns are kept, so an interrupted report resumes "
         "(default .cache/expert-report)",
     )
-    experts.add_argument("--no-cache", action="store_true", help="measure every row again")
+    cache.add_argument("--no-cache", action="store_true", help="measure every row again")
     experts.set_defaults(run=cmd_experts)
     sub = experts.add_subparsers(dest="experts_command")
     train = sub.add_parser("train", help="train a driving expert and install its checkpoint")
