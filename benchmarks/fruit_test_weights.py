@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 
-import numpy as np
 from rich.console import Console
 from rich.table import Table
 
@@ -44,7 +43,8 @@ def main() -> None:
     space = basis_bench.task_space(ENV_ID)
 
     table = Table(title=f"{ENV_ID}: a weighting's expert against the single-colour experts")
-    for column in ("red, orange", "own expert", "picks r/o/g %", "best single colour", "difference"):
+    columns = ("red, orange", "own expert", "picks r/o/g %", "best single colour", "difference")
+    for column in columns:
         table.add_column(column)
     for red, orange in weightings:
         task = space.task({"name": f"red {red:g}, orange {orange:g}", "weights": [red, orange, 0]})
@@ -78,5 +78,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    np.set_printoptions(precision=3)
     main()
