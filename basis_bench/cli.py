@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from rich.console import Console
@@ -144,7 +145,16 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if getattr(args, "command", None) == "perf" and args.only is None:
         args.only = _perf_group_names()
-    return args.run(args, Console())
+    return args.run(args, _console())
+
+
+def _console() -> Console:
+    """Rich's console; wide when output goes to a file or pipe, where rich would otherwise
+    assume 80 columns and cut the tables' cells (``COLUMNS`` still sets the width)."""
+    console = Console()
+    if not console.is_terminal and "COLUMNS" not in os.environ:
+        console = Console(width=200)
+    return console
 
 
 if __name__ == "__main__":  # pragma: no cover

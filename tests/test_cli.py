@@ -1,6 +1,7 @@
 """The basis-bench command line."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -23,6 +24,15 @@ def test_console_script_is_installed():
     )
     assert result.returncode == 0, result.stderr
     assert "BasisRoundabout-v0" in result.stdout
+
+
+def test_piped_tables_are_not_cut_to_80_columns():
+    env = {k: v for k, v in os.environ.items() if k != "COLUMNS"}
+    result = subprocess.run(
+        [sys.executable, "-m", "basis_bench.cli", "envs"], capture_output=True, text=True, env=env
+    )
+    assert result.returncode == 0, result.stderr
+    assert "…" not in result.stdout  # rich's mark of a cell it had to cut
 
 
 def test_perf_json(capsys):

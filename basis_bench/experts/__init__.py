@@ -1,13 +1,13 @@
 """Experts for every task of every environment's suite.
 
-=====================  ==============================================  ===================
-env                    expert                                          default demo policy
-=====================  ==============================================  ===================
-BasisFruit-v0          shortest-path planner on the observed grid      Boltzmann, T = 0.01
-BasisHighway-v0        task-conditioned double DQN (committed weights)  Boltzmann, T = 0.05
-                       + 3-step lookahead in the simulator
-BasisRoundabout-v0     as BasisHighway-v0, 5-step lookahead            Boltzmann, T = 0.05
-=====================  ==============================================  ===================
+==================  ===============================================  ===================
+env                 expert                                           default demo policy
+==================  ===============================================  ===================
+BasisFruit-v0       shortest-path planner on the observed grid       Boltzmann, T = 0.01
+BasisHighway-v0     task-conditioned double DQN (committed weights)  Boltzmann, T = 0.05
+                    + 5-step lookahead in the simulator
+BasisRoundabout-v0  as BasisHighway-v0                               Boltzmann, T = 0.05
+==================  ===============================================  ===================
 
 Demonstrations default to a Boltzmann expert, ``softmax(Q / T)``, because that is the
 demonstrator that maximum-entropy IRL methods (BASIS's BC loss, IQ-Learn, deep inverse
@@ -41,10 +41,11 @@ CHECKPOINT_DIR = Path(__file__).parent / "checkpoints"
 DEFAULT_TEMPERATURE = {"BasisFruit-v0": 0.01, "BasisHighway-v0": 0.05, "BasisRoundabout-v0": 0.05}
 """The Boltzmann temperature of each env's default demonstrator."""
 
-DRIVING_LOOKAHEAD = {"BasisHighway-v0": 3, "BasisRoundabout-v0": 5}
-"""Simulator steps a driving expert looks ahead before bootstrapping from its DQN. Roundabout
-looks further everywhere: with 3 steps its expert still crashed in one merge of 20 and did not
-clearly beat the best pre-training expert."""
+DRIVING_LOOKAHEAD = {"BasisHighway-v0": 5, "BasisRoundabout-v0": 5}
+"""Simulator steps a driving expert looks ahead before bootstrapping from its DQN. With 3 steps,
+each env's Boltzmann expert crashed in one of the report's 20 evaluation episodes: on Highway two
+drawn low-probability actions led, unseen by the search, into a state where every action crashed;
+replayed with 5 steps the search saw that coming and slowed down."""
 
 DRIVING_DANGER_LOOKAHEAD = 5
 """The same where that search foresees a crash (it then also branches on the second action; see
