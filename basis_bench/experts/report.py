@@ -29,6 +29,7 @@ from basis_bench.experts import (
     DEFAULT_TEMPERATURE,
     DRIVING_DANGER_LOOKAHEAD,
     DRIVING_LOOKAHEAD,
+    EXPERT_IDENTITY,
     expert_provenance,
     load_expert,
     random_policy,
@@ -162,12 +163,11 @@ def _row_key(env_id, test, task, temperature, lookahead, episodes, seed) -> dict
     }
     if task is None:
         return {**key, "policy": "random"}
-    provenance = expert_provenance(env_id)
+    # The fields that identify a demonstrator's datasets, at this row's temperature and lookahead.
+    described = {**expert_provenance(env_id), "temperature": temperature, "lookahead": lookahead}
     policy = {
         "task": task.to_dict(),
-        "temperature": temperature,
-        **{k: provenance[k] for k in ("kind", "gamma", "sha256") if k in provenance},
-        "lookahead": lookahead,
+        **{k: described[k] for k in EXPERT_IDENTITY if k in described},
         "danger_lookahead": DRIVING_DANGER_LOOKAHEAD if lookahead else 0,
     }
     return {**key, "policy": policy}
