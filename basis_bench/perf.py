@@ -80,7 +80,7 @@ _STOCK = {"BasisHighway-v0": {"fast_sim": False}, "BasisRoundabout-v0": {"fast_s
 def layer_overhead(scale: float = 1.0, seed: int = 0) -> list[Comparison]:
     """Each basis-bench env against the raw MiniGrid / highway-env env it wraps."""
     cases = [
-        ("BasisFruit-v0", "MiniGrid-Empty-8x8-v0 (fully observed)", _raw_fruit, 20_000),
+        ("BasisFruit-v1", "MiniGrid-Empty-8x8-v0 (fully observed)", _raw_fruit, 20_000),
         ("BasisHighway-v0", "highway-fast-v0 (same config)", _raw_highway, 300),
         ("BasisRoundabout-v0", "roundabout-v1 (same config)", _raw_roundabout, 400),
     ]
@@ -96,7 +96,7 @@ def layer_overhead(scale: float = 1.0, seed: int = 0) -> list[Comparison]:
 
 
 def batched_fruit(scale: float = 1.0, seed: int = 0) -> list[Comparison]:
-    """The batched Fruit engine (N=256, one core) against the MiniGrid-based BasisFruit-v0."""
+    """The batched Fruit engine (N=256, one core) against the MiniGrid-based BasisFruit-v1."""
     from basis_bench.envs.fruit_vector import measure_fruit_speedup
 
     r = measure_fruit_speedup(
@@ -107,8 +107,8 @@ def batched_fruit(scale: float = 1.0, seed: int = 0) -> list[Comparison]:
     )
     return [
         Comparison(
-            "BasisFruit-v0 batched (N=256)",
-            "BasisFruit-v0 (MiniGrid)",
+            "BasisFruit-v1 batched (N=256)",
+            "BasisFruit-v1 (MiniGrid)",
             "FruitVectorEnv",
             r["single_steps_per_s"],
             r["batched_steps_per_s"],

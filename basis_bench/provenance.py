@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import importlib.metadata
 
+from basis_bench.version import __version__
+
 VERSIONED_PACKAGES = (
     "basis-bench",
     "gymnasium",
@@ -25,7 +27,5 @@ def package_versions() -> dict[str, str | None]:
         except importlib.metadata.PackageNotFoundError:
             versions[package] = None
     if versions["basis-bench"] is None:  # running from a source tree that is not installed
-        import basis_bench
-
-        versions["basis-bench"] = basis_bench.__version__
+        versions["basis-bench"] = __version__
     return versions

@@ -1,5 +1,5 @@
 """The baselines (BC, IQ-Learn offline and online, deep IQL, multi-task IRL pre-training) on
-BasisFruit-v0's test task, over seeds (resumable).
+BasisFruit-v1's test task, over seeds (resumable).
 
     python benchmarks/baselines_fruit.py                       # seeds 0-4, every baseline
     python benchmarks/baselines_fruit.py --seeds 0 --agents bc iql --irl-steps 500

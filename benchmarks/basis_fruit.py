@@ -1,4 +1,4 @@
-"""BASIS and its two ablations on BasisFruit-v0's test task, over seeds (resumable).
+"""BASIS and its two ablations on BasisFruit-v1's test task, over seeds (resumable).
 
     python benchmarks/basis_fruit.py                      # seeds 0-4, the default budgets
     python benchmarks/basis_fruit.py --seeds 0 --agents basis --irl-steps 500
@@ -55,7 +55,7 @@ from basis_bench.demos import (
 )
 from basis_bench.experts import DEFAULT_TEMPERATURE, expert_provenance, load_expert, random_policy
 
-ENV_ID = "BasisFruit-v0"
+ENV_ID = "BasisFruit-v1"
 TASK = "test"
 AGENT_NAMES = ("basis", "basis-no-sf", "basis-no-pretrain")
 

@@ -30,7 +30,7 @@ from basis_bench.demos.collect import collect_episodes
 from basis_bench.experts import load_expert
 from basis_bench.experts.report import PolicyReturn, paired_difference
 
-ENV_ID = "BasisFruit-v0"
+ENV_ID = "BasisFruit-v1"
 
 
 def main() -> None:

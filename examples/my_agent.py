@@ -2,7 +2,7 @@
 
 Run it through the harness from a checkout::
 
-    basis-bench run --agent examples.my_agent:MyAgent --envs BasisFruit-v0 --demos 100 --seeds 1
+    basis-bench run --agent examples.my_agent:MyAgent --envs BasisFruit-v1 --demos 100 --seeds 1
     basis-bench run --agent examples/my_agent.py:MyAgent --profile smoke
 
 What it does (deliberately small, so the file reads as a template, not as a method):

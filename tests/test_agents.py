@@ -44,7 +44,7 @@ from basis_bench.tasks import Task
 
 torch.set_num_threads(1)  # tiny networks: threads only add overhead (and share the machine)
 
-FRUIT = "BasisFruit-v0"
+FRUIT = "BasisFruit-v1"
 BASIS_AGENTS = ("basis", "basis-no-sf", "basis-no-pretrain")
 DRIVING = ("BasisHighway-v0", "BasisRoundabout-v0")
 

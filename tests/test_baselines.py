@@ -38,7 +38,7 @@ from basis_bench.experts import load_expert, random_policy
 
 torch.set_num_threads(1)  # tiny networks: threads only add overhead (and share the machine)
 
-FRUIT = "BasisFruit-v0"
+FRUIT = "BasisFruit-v1"
 LN2, LN3, LN6 = math.log(2), math.log(3), math.log(6)
 
 # Tiny runs: a few updates of small batches.

@@ -13,7 +13,7 @@ from basis_bench.cli import main
 def test_envs_lists_every_env_and_task(capsys):
     assert main(["envs"]) == 0
     out = capsys.readouterr().out
-    for word in ("BasisFruit-v0", "BasisHighway-v0", "BasisRoundabout-v0", "train/9", "test"):
+    for word in ("BasisFruit-v1", "BasisHighway-v0", "BasisRoundabout-v0", "train/9", "test"):
         assert word in out
     assert "orange" in out and "preferred" in out
 
@@ -40,7 +40,7 @@ def test_perf_json(capsys):
     report = json.loads(capsys.readouterr().out)
     assert report["machine"]["cpu_count"] >= 1
     names = [r["subject"] for r in report["results"]]
-    assert names == ["BasisFruit-v0", "BasisHighway-v0", "BasisRoundabout-v0"]
+    assert names == ["BasisFruit-v1", "BasisHighway-v0", "BasisRoundabout-v0"]
     for r in report["results"]:
         assert r["ratio"] == pytest.approx(r["subject_steps_per_s"] / r["reference_steps_per_s"])
 
@@ -55,6 +55,6 @@ def test_perf_all_comparisons_tiny(capsys):
     assert main(["perf", "--json", "--scale", "0.01", "--only", "batched,fast-highway,async"]) == 0
     report = json.loads(capsys.readouterr().out)
     names = [r["name"] for r in report["results"]]
-    assert names[0].startswith("BasisFruit-v0 batched")
+    assert names[0].startswith("BasisFruit-v1 batched")
     assert any("async" in n for n in names)
     assert all(r["ratio"] > 0 for r in report["results"])

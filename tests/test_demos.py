@@ -30,8 +30,8 @@ from basis_bench.demos import (
     write_dataset,
 )
 
-FRUIT = "BasisFruit-v0"
-HORIZON = 256  # BasisFruit-v0's episode length
+FRUIT = "BasisFruit-v1"
+HORIZON = 256  # BasisFruit-v1's episode length
 EXPERT = {"kind": "random", "temperature": "greedy"}
 
 
@@ -121,7 +121,7 @@ def test_seed_streams_never_overlap():
         (lambda: episode_seed("demo", 0, EPISODES_PER_STREAM), "out of range"),
         (
             lambda: collect_episodes(FRUIT, "nope", random_policy, episodes=1, seed=0),
-            "unknown task 'nope' for BasisFruit-v0; valid task names: train/0",
+            "unknown task 'nope' for BasisFruit-v1; valid task names: train/0",
         ),
         (
             lambda: collect_episodes("Nope-v0", "test", random_policy, episodes=1, seed=0),
@@ -155,7 +155,7 @@ def test_collection_errors(call, match):
 # ---------------------------------------------------------------------- round trip
 def test_round_trip_with_our_loaders_and_minari(episodes, written, monkeypatch):
     root, dataset_id = written
-    assert dataset_id == "basis-bench/fruit-test-random-greedy-s0-v0"
+    assert dataset_id == "basis-bench/fruit-test-random-greedy-s0-v1"
     assert list_datasets(root) == [dataset_id]
 
     demos = load_demonstrations(
@@ -207,7 +207,7 @@ def test_driving_round_trip(tmp_path, monkeypatch):
     dataset_id = write_dataset(
         idle, env_id=env_id, task="train/3", expert={"kind": "idle"}, seed=2, root=tmp_path
     )
-    assert dataset_id == "basis-bench/roundabout-train3-idle-s2-v0"
+    assert dataset_id == "basis-bench/roundabout-train3-idle-s2-v1"
     demos = load_demonstrations(
         dataset_id, root=tmp_path, env_id=env_id, observation_shape=(5, 5), trajectories=1
     )
@@ -320,10 +320,10 @@ def test_describe_dataset(written):
 
 def test_default_ids():
     assert default_dataset_id(FRUIT, "train/2", {"kind": "dqn", "temperature": 0.5}, 3) == (
-        "basis-bench/fruit-train2-dqn-t0p5-s3-v0"
+        "basis-bench/fruit-train2-dqn-t0p5-s3-v1"
     )
     custom = default_dataset_id(FRUIT, {"weights": [1, 1, 0]}, {"kind": "planner"}, 0)
-    assert custom.startswith("basis-bench/fruit-custom-") and custom.endswith("-planner-s0-v0")
+    assert custom.startswith("basis-bench/fruit-custom-") and custom.endswith("-planner-s0-v1")
     renamed = default_dataset_id(FRUIT, {"name": "test", "weights": [1, 1, 0]}, EXPERT, 0)
     assert renamed != default_dataset_id(FRUIT, "test", EXPERT, 0)  # same name, other weights
 
@@ -394,7 +394,7 @@ def test_corrupted_metadata_file(written):
         (
             {"env_id": "BasisHighway-v0", "trajectories": 1},
             DatasetError,
-            "holds demonstrations of BasisFruit-v0, not of BasisHighway-v0",
+            "holds demonstrations of BasisFruit-v1, not of BasisHighway-v0",
         ),
         (
             {"observation_shape": (5, 5), "trajectories": 1},
@@ -421,13 +421,16 @@ def test_bad_requests(written, kwargs, error, match):
 
 def test_unknown_and_malformed_ids(written, tmp_path):
     root, dataset_id = written
-    with pytest.raises(DatasetNotFoundError, match=f"no dataset 'basis-bench/x-v0' .*{dataset_id}"):
-        load_demonstrations("basis-bench/x-v0", root=root, trajectories=1)
+    with pytest.raises(DatasetNotFoundError, match=f"no dataset 'basis-bench/x-v1' .*{dataset_id}"):
+        load_demonstrations("basis-bench/x-v1", root=root, trajectories=1)
     with pytest.raises(DatasetNotFoundError, match="does not exist"):
-        describe_dataset("basis-bench/x-v0", root=tmp_path / "nowhere")
+        describe_dataset("basis-bench/x-v1", root=tmp_path / "nowhere")
     for bad in ("../etc-v0", "basis-bench/no-version", "a//b-v0"):
         with pytest.raises(DatasetError, match="malformed dataset id"):
             load_demonstrations(bad, root=root, trajectories=1)
+    old = dataset_id[: dataset_id.rindex("-v")] + "-v0"
+    with pytest.raises(DatasetError, match=f"earlier basis-bench version.*'{dataset_id}'"):
+        load_demonstrations(old, root=root, trajectories=1)
 
 
 # ---------------------------------------------------------------------- writing
@@ -461,7 +464,7 @@ def test_failed_write_leaves_nothing(episodes, tmp_path, monkeypatch):
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        ({"task": "nope"}, "unknown task 'nope' for BasisFruit-v0"),
+        ({"task": "nope"}, "unknown task 'nope' for BasisFruit-v1"),
         ({"task": "train/0"}, "not task 'train/0''s weights times its reward features"),
         ({"seed": 1}, r"not collected with seed=1: their reset seeds begin \[0, 1, 2\]"),
         ({"env_id": "BasisRoundabout-v0", "task": "test"}, r"observations of shape \(8, 8, 3\)"),
@@ -498,20 +501,20 @@ def test_demos_show_and_list_commands(written, capsys):
     assert dataset_id in capsys.readouterr().out
     assert run("demos", "show", dataset_id, "--root", str(root)) == 0
     out = capsys.readouterr().out
-    assert "BasisFruit-v0" in out and "yes" in out
+    assert "BasisFruit-v1" in out and "yes" in out
     assert run("demos", "show", dataset_id, "--root", str(root), "--json") == 0
     assert json.loads(capsys.readouterr().out)["checksum"]["verified"] is True
     data_file(root, dataset_id).write_bytes(b"")
     assert run("demos", "show", dataset_id, "--root", str(root)) == 1
     assert "truncated" in capsys.readouterr().out
-    assert run("demos", "show", "basis-bench/x-v0", "--root", str(root)) == 2
+    assert run("demos", "show", "basis-bench/x-v1", "--root", str(root)) == 2
 
 
 def test_parallel_collection_gives_the_same_episodes():
     from basis_bench.experts import load_expert
 
-    policy = load_expert("BasisFruit-v0", "test")  # a Boltzmann expert: uses the policy rng
-    args = dict(env_id="BasisFruit-v0", task="test", policy=policy, episodes=3, seed=5)
+    policy = load_expert("BasisFruit-v1", "test")  # a Boltzmann expert: uses the policy rng
+    args = dict(env_id="BasisFruit-v1", task="test", policy=policy, episodes=3, seed=5)
     one = collect_episodes(**args, progress=False)
     two = collect_episodes(**args, progress=False, workers=2)
     assert data_sha256(one) == data_sha256(two)

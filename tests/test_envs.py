@@ -10,7 +10,7 @@ import basis_bench
 
 ENV_IDS = basis_bench.ENV_IDS
 # Steps per rollout: MiniGrid is fast, highway-env steps at tens per second here.
-ROLLOUT = {"BasisFruit-v0": 600, "BasisHighway-v0": 45, "BasisRoundabout-v0": 45}
+ROLLOUT = {"BasisFruit-v1": 600, "BasisHighway-v0": 45, "BasisRoundabout-v0": 45}
 
 
 def rollout(env, seed, steps, actions=None):
@@ -45,7 +45,7 @@ def test_gymnasium_env_checker(env_id, task_obs):
 
 
 def test_env_checker_with_onehot_task():
-    check_env(gym.make("BasisFruit-v0", task="train/1", task_obs="onehot").unwrapped)
+    check_env(gym.make("BasisFruit-v1", task="train/1", task_obs="onehot").unwrapped)
 
 
 def test_make_without_import():
@@ -138,7 +138,7 @@ def test_bad_action_is_refused(env_id):
 
 # ---------------------------------------------------------------------- Fruit
 def test_fruit_counts_respawn_and_fixed_horizon():
-    env = gym.make("BasisFruit-v0")
+    env = gym.make("BasisFruit-v1")
     obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
 
@@ -161,7 +161,7 @@ def test_fruit_counts_respawn_and_fixed_horizon():
 
 
 def test_fruit_pickup_picks_the_fruit_in_front():
-    env = gym.make("BasisFruit-v0", task="train/1").unwrapped
+    env = gym.make("BasisFruit-v1", task="train/1").unwrapped
     env.reset(seed=0)
     from basis_bench.envs.fruit import Fruit
 
@@ -176,7 +176,7 @@ def test_fruit_pickup_picks_the_fruit_in_front():
 
 
 def test_fruit_renders_orange_as_orange():
-    env = gym.make("BasisFruit-v0", render_mode="rgb_array").unwrapped
+    env = gym.make("BasisFruit-v1", render_mode="rgb_array").unwrapped
     env.reset(seed=0)
     frame = env.render()
     tile = env.tile_size

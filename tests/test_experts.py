@@ -28,11 +28,11 @@ from basis_bench.experts.policy import QPolicy, random_policy
 
 
 def test_fruit_planner_beats_random_and_prefers_its_colour():
-    space = basis_bench.task_space("BasisFruit-v0")
-    expert = experts.load_expert("BasisFruit-v0", "train/1", temperature=None)
-    eps = collect_episodes("BasisFruit-v0", "train/1", expert, episodes=1, seed=0, progress=False)
+    space = basis_bench.task_space("BasisFruit-v1")
+    expert = experts.load_expert("BasisFruit-v1", "train/1", temperature=None)
+    eps = collect_episodes("BasisFruit-v1", "train/1", expert, episodes=1, seed=0, progress=False)
     rnd = collect_episodes(
-        "BasisFruit-v0", "train/1", random_policy(4), episodes=1, seed=0, progress=False
+        "BasisFruit-v1", "train/1", random_policy(4), episodes=1, seed=0, progress=False
     )
     assert eps[0].total_return > 10 * max(rnd[0].total_return, 1)
     picked = eps[0].reward_features.sum(0)
@@ -40,7 +40,7 @@ def test_fruit_planner_beats_random_and_prefers_its_colour():
 
 
 def test_fruit_planner_q_values_on_a_hand_made_grid():
-    env = gym.make("BasisFruit-v0", task="train/0").unwrapped
+    env = gym.make("BasisFruit-v1", task="train/0").unwrapped
     obs, _ = env.reset(seed=0)
     planner = FruitPlanner(env.task, gamma=0.5)
     # Clear the room, put one red fruit two cells right of an agent facing right.
@@ -175,7 +175,7 @@ def test_paired_difference_interval():
 
 
 def test_experts_report_command(capsys, tmp_path):
-    args = ["experts", "--envs", "BasisFruit-v0", "--episodes", "2", "--workers", "1", "--json"]
+    args = ["experts", "--envs", "BasisFruit-v1", "--episodes", "2", "--workers", "1", "--json"]
     assert main([*args, "--cache", str(tmp_path)]) == 0
     (report,) = json.loads(capsys.readouterr().out)
     names = [row["policy"] for row in report["rows"]]
@@ -198,17 +198,17 @@ def test_experts_report_rows_are_cached_and_resumed(tmp_path, monkeypatch):
         return evaluate(env_id, task, policy, *args, **kwargs)
 
     monkeypatch.setattr(report_module, "evaluate", counted_evaluate)
-    first = report_module.expert_report("BasisFruit-v0", episodes=2, cache_dir=tmp_path)
+    first = report_module.expert_report("BasisFruit-v1", episodes=2, cache_dir=tmp_path)
     assert len(measured) == len(first["rows"]) == 6
-    rows = sorted((tmp_path / "BasisFruit-v0").glob("*.json"))
+    rows = sorted((tmp_path / "BasisFruit-v1").glob("*.json"))
     assert len(rows) == 6
     rows[0].write_text(rows[0].read_text()[:50])  # an interrupted write or a damaged file
     measured.clear()
-    again = report_module.expert_report("BasisFruit-v0", episodes=2, cache_dir=tmp_path)
+    again = report_module.expert_report("BasisFruit-v1", episodes=2, cache_dir=tmp_path)
     assert len(measured) == 1 and again["rows"] == first["rows"]
     measured.clear()
-    monkeypatch.setitem(experts.DEFAULT_TEMPERATURE, "BasisFruit-v0", 0.5)
-    report_module.expert_report("BasisFruit-v0", episodes=2, cache_dir=tmp_path)
+    monkeypatch.setattr(report_module, "default_temperature", lambda env_id: 0.5)
+    report_module.expert_report("BasisFruit-v1", episodes=2, cache_dir=tmp_path)
     assert measured == [0.5, 0.5, 0.5, 0.5]  # the rows of the changed demonstrator only
 
 
@@ -270,7 +270,7 @@ def test_demos_make_show_and_refuse_overwrite(tmp_path, capsys):
         "demos",
         "make",
         "--env",
-        "BasisFruit-v0",
+        "BasisFruit-v1",
         "--task",
         "test",
         "--episodes",

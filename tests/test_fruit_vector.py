@@ -208,8 +208,8 @@ def test_same_step_infos_follow_sync_vector_env():
 
 def test_make_vec_vector_entry_point():
     env_ids = [TEST_ID]
-    if gym.spec("BasisFruit-v0").vector_entry_point is not None:
-        env_ids.append("BasisFruit-v0")
+    if gym.spec("BasisFruit-v1").vector_entry_point is not None:
+        env_ids.append("BasisFruit-v1")
     for env_id in env_ids:
         envs = gym.make_vec(
             env_id,

@@ -1,6 +1,6 @@
 """The evaluation harness: sweeps end to end, resume after SIGKILL, corrupted records, bad input.
 
-Every sweep here is on BasisFruit-v0 with the tiniest budgets (one eval episode, a few gradient
+Every sweep here is on BasisFruit-v1 with the tiniest budgets (one eval episode, a few gradient
 steps), so the whole file runs in well under a minute on one core.
 """
 
@@ -27,7 +27,7 @@ from basis_bench.harness.validate import validate_folder
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[1]
-FRUIT = "BasisFruit-v0"
+FRUIT = "BasisFruit-v1"
 TINY = {FRUIT: Budgets(pretrain_env_steps=256, irl_gradient_steps=3)}
 
 SLOW_AGENT = textwrap.dedent(
@@ -338,7 +338,7 @@ def test_profiles_are_explicit_and_valid():
             envs=profile.envs,
             demos=profile.demos,
             seeds=profile.seeds,
-            budgets={e: b for e, b in profile.budgets.items() if e in profile.envs},
+            budgets={e: profile.budgets_for(e) for e in profile.envs},
             eval_episodes=profile.eval_episodes,
             heldout_episodes=profile.heldout_episodes,
         ).check()

@@ -9,6 +9,7 @@ import pytest
 import basis_bench  # noqa: F401  (registers the envs)
 from basis_bench import metrics as m
 from basis_bench.demos import collect_episodes
+from basis_bench.envs.fruit import batch_reward_features
 
 GAMMA = 0.9
 
@@ -206,17 +207,17 @@ def _fruit_policy(obs, rng):
 @pytest.fixture(scope="module")
 def fruit_episodes():
     return collect_episodes(
-        "BasisFruit-v0", "test", _fruit_policy, episodes=2, seed=0, kind="eval", progress=False
+        "BasisFruit-v1", "test", _fruit_policy, episodes=2, seed=0, kind="eval", progress=False
     )
 
 
 def test_fruit_true_reward_matches_the_env(fruit_episodes):
     obs, actions, next_obs, features = m.episode_transitions(fruit_episodes)
     assert len(obs) == 512 and np.all(features.sum(axis=0) >= 2), "every colour picked"
-    np.testing.assert_array_equal(m.fruit_reward_features(obs, actions, next_obs), features)
+    np.testing.assert_array_equal(batch_reward_features(obs, actions, next_obs), features)
     rewards = np.concatenate([e.rewards for e in fruit_episodes])
-    np.testing.assert_allclose(m.fruit_true_reward("test")(obs, actions, next_obs), rewards)
-    train0 = m.true_reward_function("BasisFruit-v0", "train/0")(obs, actions, next_obs)
+    np.testing.assert_allclose(m.true_reward_function("BasisFruit-v1", "test")(obs, actions, next_obs), rewards)
+    train0 = m.true_reward_function("BasisFruit-v1", "train/0")(obs, actions, next_obs)
     np.testing.assert_array_equal(train0, features[:, 0])
 
 
@@ -229,16 +230,16 @@ def test_fruit_reward_features_by_hand():
     grid[1, 3, 4] = (6, 1, 0)
     grid[2, 2, 3] = (6, 0, 0)  # red fruit behind (left): nothing
     grid[3, 4, 3] = (6, 0, 0)  # red fruit in front, but the action is "forward"
-    features = m.fruit_reward_features(grid, np.array([3, 3, 3, 2]))
+    features = batch_reward_features(grid, np.array([3, 3, 3, 2]))
     np.testing.assert_array_equal(features, [[0, 1, 0], [0, 0, 1], [0, 0, 0], [0, 0, 0]])
     assert m.FRUIT_TERMS == basis_bench.envs.fruit.FRUIT_COLOURS
     with pytest.raises(ValueError, match="agents"):
-        m.fruit_reward_features(np.zeros((1, 8, 8, 3), np.uint8), np.array([3]))
+        batch_reward_features(np.zeros((1, 8, 8, 3), np.uint8), np.array([3]))
 
 
 def test_epic_on_fruit(fruit_episodes):
     obs, actions, next_obs, _ = m.episode_transitions(fruit_episodes)
-    true = m.fruit_true_reward("test")
+    true = m.true_reward_function("BasisFruit-v1", "test")
 
     def agent_x(grid):
         return np.argmax((grid[..., 0] == 10).reshape(len(grid), -1), axis=1) // 8
@@ -261,7 +262,7 @@ def test_epic_on_fruit(fruit_episodes):
     )
     constant = m.epic_distance(true, lambda o, a, n: np.ones(len(a)), **kwargs)
     assert constant.constant_b and constant.distance == pytest.approx(math.sqrt(0.5))
-    green = m.epic_distance(true, m.fruit_true_reward("train/2"), **kwargs)
+    green = m.epic_distance(true, m.true_reward_function("BasisFruit-v1", "train/2"), **kwargs)
     assert green.distance > 0.5  # red/orange vs green only
     logged = m.epic_distance(true, shaped, transitions=(obs, actions, next_obs), **kwargs)
     assert logged.distance == pytest.approx(0.0, abs=1e-6)

@@ -31,7 +31,7 @@ def test_suites_are_explicit_and_complete(env_id):
 
 
 def test_paper_tasks():
-    fruit = basis_bench.task_space("BasisFruit-v0")
+    fruit = basis_bench.task_space("BasisFruit-v1")
     assert fruit.task("test").weights == {"red": 0.65, "orange": 0.35, "green": 0.0}
     assert [t.weights for t in fruit.train] == [
         {"red": 1.0, "orange": 0.0, "green": 0.0},
@@ -61,17 +61,17 @@ def test_task_round_trips_through_mapping():
 @pytest.mark.parametrize(
     "env_id, spec, words",
     [
-        ("BasisFruit-v0", "train/7", ["unknown task 'train/7'", "train/0", "test"]),
-        ("BasisFruit-v0", {"weights": [1.0, 0.0]}, ["shape (2,)", "expected shape (3,)", "red"]),
-        ("BasisFruit-v0", {"weights": [[1.0, 0.0, 0.0]]}, ["shape (1, 3)", "expected shape (3,)"]),
-        ("BasisFruit-v0", {"weights": {"red": 1.0, "blue": 0.0}}, ["'blue'", "red, orange, green"]),
-        ("BasisFruit-v0", {"weights": {"red": 1.0}}, ["miss", "'orange'"]),
-        ("BasisFruit-v0", {"weights": [np.nan, 0, 0]}, ["weight 'red'", "nan", "finite"]),
-        ("BasisFruit-v0", {"weights": [0, np.inf, 0]}, ["weight 'orange'", "inf", "finite"]),
-        ("BasisFruit-v0", {"weights": ["a", 0, 0]}, ["weight 'red'", "must be a number"]),
-        ("BasisFruit-v0", {"params": {}}, ["no 'weights'", "red, orange, green"]),
-        ("BasisFruit-v0", {"weights": [1, 0, 0], "colour": 1}, ["unknown task key", "'colour'"]),
-        ("BasisFruit-v0", 3, ["must be a task name", "int"]),
+        ("BasisFruit-v1", "train/7", ["unknown task 'train/7'", "train/0", "test"]),
+        ("BasisFruit-v1", {"weights": [1.0, 0.0]}, ["shape (2,)", "expected shape (3,)", "red"]),
+        ("BasisFruit-v1", {"weights": [[1.0, 0.0, 0.0]]}, ["shape (1, 3)", "expected shape (3,)"]),
+        ("BasisFruit-v1", {"weights": {"red": 1.0, "blue": 0.0}}, ["'blue'", "red, orange, green"]),
+        ("BasisFruit-v1", {"weights": {"red": 1.0}}, ["miss", "'orange'"]),
+        ("BasisFruit-v1", {"weights": [np.nan, 0, 0]}, ["weight 'red'", "nan", "finite"]),
+        ("BasisFruit-v1", {"weights": [0, np.inf, 0]}, ["weight 'orange'", "inf", "finite"]),
+        ("BasisFruit-v1", {"weights": ["a", 0, 0]}, ["weight 'red'", "must be a number"]),
+        ("BasisFruit-v1", {"params": {}}, ["no 'weights'", "red, orange, green"]),
+        ("BasisFruit-v1", {"weights": [1, 0, 0], "colour": 1}, ["unknown task key", "'colour'"]),
+        ("BasisFruit-v1", 3, ["must be a task name", "int"]),
         (
             "BasisHighway-v0",
             {"weights": [-1, 0.3, 0.4, 0.3], "params": {"target_speed": 28, "target_gap": 10}},
@@ -133,16 +133,16 @@ def test_bad_tasks_are_refused_by_the_env(env_id):
 
 
 def test_onehot_needs_a_pretraining_task():
-    space = basis_bench.task_space("BasisFruit-v0")
+    space = basis_bench.task_space("BasisFruit-v1")
     np.testing.assert_array_equal(space.onehot(space.task("train/1")), [0, 1, 0])
     with pytest.raises(ValueError, match="not a pre-training task.*task_obs='vector'"):
         space.onehot(space.task("test"))
     with pytest.raises(ValueError, match="not a pre-training task"):
-        gym.make("BasisFruit-v0", task="test", task_obs="onehot")
+        gym.make("BasisFruit-v1", task="test", task_obs="onehot")
 
 
 def test_unknown_env_id():
-    with pytest.raises(ValueError, match="unknown environment 'Nope-v0'.*BasisFruit-v0"):
+    with pytest.raises(ValueError, match="unknown environment 'Nope-v0'.*BasisFruit-v1"):
         basis_bench.task_space("Nope-v0")
 
 

@@ -20,7 +20,6 @@ from basis_bench.agents.cache import (
     save_state,
 )
 from basis_bench.agents.protocol import (
-    DEFAULT_BUDGETS,
     Agent,
     AgentConfig,
     BudgetExceededError,
@@ -43,7 +42,6 @@ from basis_bench.agents.registry import (
 
 __all__ = [
     "AGENTS",
-    "DEFAULT_BUDGETS",
     "ENTRY_POINT_GROUP",
     "Agent",
     "AgentConfig",

@@ -86,7 +86,7 @@ class NoSFConfig(AgentConfig):
     irl_task_code: str = BasisConfig.irl_task_code
     act_greedy: bool = BasisConfig.act_greedy
 
-    ENV_DEFAULTS: ClassVar[dict] = BasisConfig.ENV_DEFAULTS
+    DEFAULTS_KEY: ClassVar[str] = "basis"  # per-env defaults: the env cards' agent_defaults
 
 
 class QNet(nn.Module):

@@ -70,7 +70,7 @@ from basis_bench.agents.training import (
     seeded,
     soft_update,
 )
-from basis_bench.envs import task_space
+from basis_bench.envs import env_card, env_spaces, task_space
 
 __all__ = ["BasisAgent", "BasisConfig", "SuccessorFeatureNet", "itd_loss", "soft_value"]
 
@@ -125,29 +125,7 @@ class BasisConfig(AgentConfig):
     # get stuck turning in place where the expert's Q ties, and the expert itself samples.
     act_greedy: bool = False
 
-    ENV_DEFAULTS: ClassVar[dict] = {
-        # Fruit: the field defaults, checked by benchmarks/basis_fruit.py (5 seeds).
-        "BasisFruit-v0": {},
-        # Driving (not tuned: highway-env's 50-100 steps/s allow only tiny runs here): 2 envs,
-        # one update per 2 env steps (the simulator, not the network, is the cost), a smaller
-        # buffer and batch, and the driving experts' discount 0.9 over 20-30 step episodes.
-        "BasisHighway-v0": dict(
-            gamma=0.9,
-            num_envs=2,
-            env_steps_per_update=2,
-            learning_starts=1_000,
-            buffer_size=50_000,
-            batch_size=128,
-        ),
-        "BasisRoundabout-v0": dict(
-            gamma=0.9,
-            num_envs=2,
-            env_steps_per_update=2,
-            learning_starts=1_000,
-            buffer_size=50_000,
-            batch_size=128,
-        ),
-    }
+    DEFAULTS_KEY: ClassVar[str] = "basis"  # per-env defaults: the env cards' agent_defaults
 
     def __post_init__(self) -> None:
         if self.irl_task_code not in ("best", "mean"):
@@ -536,20 +514,19 @@ class BasisAgent(PretrainedNetState, Agent):
 
 # ====================================================================== helpers
 def trunk_options(env_id: str, config) -> dict:
-    """The trunk keyword arguments a config asks for (only Fruit's trunk has options)."""
-    if env_id == "BasisFruit-v0":
+    """The trunk keyword arguments a config asks for (only the grid trunk has options)."""
+    if env_card(env_id).network.trunk == "grid":
         return {"encoding": config.fruit_encoding, "view": config.fruit_view}
     return {}
 
 
 def _n_actions(env_id: str) -> int:
-    return {"BasisFruit-v0": 4, "BasisHighway-v0": 5, "BasisRoundabout-v0": 5}[env_id]
+    return int(env_spaces(env_id)[1].n)
 
 
 def _obs_spec(env_id: str) -> tuple[tuple, np.dtype]:
-    if env_id == "BasisFruit-v0":
-        return (8, 8, 3), np.uint8
-    return (5, 5), np.float32
+    space = env_spaces(env_id)[0]
+    return space.shape, space.dtype
 
 
 def _check_suite(agent: Agent, suite: PretrainingSuite) -> None:

@@ -4,8 +4,8 @@ The shapes are the paper's (appendix, "Network architecture details"):
 
 **Fruit** (:class:`FruitTrunk`): Conv2d(C, 16, 2x2) - ReLU - MaxPool(2) - Conv2d(16, 32, 2x2) -
 ReLU - Conv2d(32, 64, 2x2) - ReLU, then flatten: the paper's stack. What it is fed is ours,
-because the paper's input does not fit BasisFruit-v0 (its heads take 256 features, which this
-stack gives on a 9x9 or 10x10 input; MiniGrid's default 7x7 view gives 64, BasisFruit-v0's
+because the paper's input does not fit BasisFruit-v1 (its heads take 256 features, which this
+stack gives on a 9x9 or 10x10 input; MiniGrid's default 7x7 view gives 64, BasisFruit-v1's
 8x8 grid 64). ``encoding`` chooses:
 
 * ``"egocentric"`` (default): the grid as seen from the agent, rotated so that it faces up and
@@ -33,8 +33,9 @@ FC(hidden, out)``; fruit uses hidden 64 with Tanh, driving hidden 256 with ReLU.
 ``d * |A|`` for the per-action cumulants ``phi(s, .)`` and successor features ``psi(s, ., task)``
 (``d = 64`` cumulants), or ``|A|`` for a Q-network.
 
-:func:`make_trunk` and :func:`head_spec` pick these by env id, so a baseline builds the same trunk
-in one line: ``trunk = make_trunk(env_id)``.
+:func:`make_trunk` and :func:`head_spec` pick these from the env's card
+(:class:`~basis_bench.envs.card.NetworkCard`), so a baseline builds the same trunk in one line:
+``trunk = make_trunk(env_id)``.
 """
 
 from __future__ import annotations
@@ -46,6 +47,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from basis_bench.envs import env_card
+from basis_bench.envs.fruit import AGENT_CELL, EMPTY_CELL, FRUIT_CELL, FRUIT_COLOUR_INDEX, WALL_CELL
+
 __all__ = [
     "DrivingTrunk",
     "FruitTrunk",
@@ -56,23 +60,18 @@ __all__ = [
     "observation_tensor",
 ]
 
-FRUIT_CHANNEL_SCALE = (10.0, 6.0, 3.0)
+FRUIT_CHANNEL_SCALE = (float(AGENT_CELL), float(max(FRUIT_COLOUR_INDEX.values())), 3.0)
 """The largest value of each Fruit observation channel: object type 10 (agent), colour 6
 (orange), direction 3."""
 
 FRUIT_ENCODINGS = ("egocentric", "onehot", "scaled")
 
-AGENT_KIND = 10
+AGENT_KIND = AGENT_CELL
 _CELL_CHANNELS = (
-    (1, None, None),
-    (2, None, None),
-    (6, 1, 0),
-    (6, 1, 6),
-    (6, 1, 1),
-    (10, 2, 0),
-    (10, 2, 1),
-    (10, 2, 2),
-    (10, 2, 3),
+    (EMPTY_CELL, None, None),
+    (WALL_CELL, None, None),
+    *((FRUIT_CELL, 1, FRUIT_COLOUR_INDEX[c]) for c in ("red", "orange", "green")),
+    *((AGENT_CELL, 2, d) for d in range(4)),
 )
 """One-hot channels of a cell as (object type, observation channel, value): empty, wall, red,
 orange and green fruit (colour channel 1: 0, 6, 1), the agent facing right, down, left, up
@@ -211,28 +210,17 @@ class HeadSpec:
     activation: str
 
 
-_HEADS = {
-    "BasisFruit-v0": HeadSpec(hidden=64, activation="tanh"),
-    "BasisHighway-v0": HeadSpec(hidden=256, activation="relu"),
-    "BasisRoundabout-v0": HeadSpec(hidden=256, activation="relu"),
-}
-
-
 def head_spec(env_id: str) -> HeadSpec:
-    """The paper's head width and activation for ``env_id``."""
-    if env_id not in _HEADS:
-        raise ValueError(f"no network shapes for {env_id!r}; known: {', '.join(_HEADS)}")
-    return _HEADS[env_id]
+    """The paper's head width and activation for ``env_id`` (from its card)."""
+    network = env_card(env_id).network
+    return HeadSpec(hidden=network.head_hidden, activation=network.head_activation)
 
 
 def make_trunk(env_id: str, **kwargs) -> nn.Module:
-    """The paper's trunk for ``env_id`` (keyword arguments go to its class); has
-    ``out_features``."""
-    if env_id == "BasisFruit-v0":
-        return FruitTrunk(**kwargs)
-    if env_id in ("BasisHighway-v0", "BasisRoundabout-v0"):
-        return DrivingTrunk(**kwargs)
-    raise ValueError(f"no network shapes for {env_id!r}; known: {', '.join(_HEADS)}")
+    """The paper's trunk for ``env_id``'s observations (its card names the kind; keyword
+    arguments go to its class); has ``out_features``."""
+    trunk = env_card(env_id).network.trunk
+    return {"grid": FruitTrunk, "kinematics": DrivingTrunk}[trunk](**kwargs)
 
 
 def observation_tensor(obs, device: torch.device | str = "cpu") -> torch.Tensor:

@@ -44,11 +44,11 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
+from basis_bench.budgets import Budgets
 from basis_bench.demos import Demonstrations
-from basis_bench.envs import ENV_IDS, task_space
+from basis_bench.envs import env_card, load_entry_point, task_space
 
 __all__ = [
-    "DEFAULT_BUDGETS",
     "PRETRAIN_SEED_BASE",
     "TASK_OBS",
     "Agent",
@@ -103,34 +103,6 @@ class StepCounter:
 
     def __repr__(self) -> str:
         return f"StepCounter({self.what}: {self.used}/{self.limit})"
-
-
-@dataclass(frozen=True)
-class Budgets:
-    """What the harness gives every agent on one env.
-
-    Attributes:
-        pretrain_env_steps: environment steps of pre-training, over all tasks together.
-        irl_env_steps: reward-free environment steps during ``fit`` (0: offline IRL).
-        irl_gradient_steps: gradient steps during ``fit`` (``None``: the agent's default).
-    """
-
-    pretrain_env_steps: int
-    irl_env_steps: int = 0
-    irl_gradient_steps: int | None = None
-
-
-DEFAULT_BUDGETS: Mapping[str, Budgets] = {
-    # Fruit: 100k env steps are ~6k BASIS updates (16 env steps per update), 2-3 minutes on one
-    # core; BASIS's pre-training return plateaus by then (~56 per task with epsilon 0.05, the
-    # same at 200k), and 1000 IRL steps (~25 epochs of 10k demonstrations) fit the demonstrations
-    # as well as 2000. So the 5-seed measurement takes ~35 minutes.
-    "BasisFruit-v0": Budgets(pretrain_env_steps=100_000, irl_gradient_steps=1_000),
-    # Driving: highway-env runs 50-100 steps/s here, so these are about 10 minutes of simulation;
-    # the original code used up to 300k steps.
-    "BasisHighway-v0": Budgets(pretrain_env_steps=40_000, irl_gradient_steps=2_000),
-    "BasisRoundabout-v0": Budgets(pretrain_env_steps=40_000, irl_gradient_steps=2_000),
-}
 
 
 # ====================================================================== env wrappers
@@ -218,11 +190,12 @@ def _placeholder_task(env_id: str) -> dict:
 
 
 def _vector_env(env_id: str, tasks: Sequence, task_obs: str | None, **kwargs):
-    """The fastest vector env of ``env_id`` for these per-env tasks."""
-    if env_id == "BasisFruit-v0":
-        from basis_bench.envs.fruit_vector import FruitVectorEnv
-
-        return FruitVectorEnv(len(tasks), task=list(tasks), task_obs=task_obs, **kwargs)
+    """The fastest vector env of ``env_id`` for these per-env tasks: the card's batched engine
+    where it has one."""
+    entry_point = env_card(env_id).vector_entry_point
+    if entry_point is not None:
+        engine = load_entry_point(entry_point)
+        return engine(len(tasks), task=list(tasks), task_obs=task_obs, **kwargs)
     fns = [
         (lambda task=task: gym.make(env_id, task=task, task_obs=task_obs))  # noqa: B023
         for task in tasks
@@ -265,8 +238,7 @@ class PretrainingSuite:
     _demonstrations_used: list = field(init=False, default_factory=list, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        if self.env_id not in ENV_IDS:
-            raise ValueError(f"unknown environment {self.env_id!r}; valid: {', '.join(ENV_IDS)}")
+        env_card(self.env_id)  # an unknown env raises
         available = len(task_space(self.env_id).train)
         if not 1 <= self.num_tasks <= available:
             raise ValueError(
@@ -379,8 +351,7 @@ class IRLProblem:
     _counter: StepCounter = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        if self.env_id not in ENV_IDS:
-            raise ValueError(f"unknown environment {self.env_id!r}; valid: {', '.join(ENV_IDS)}")
+        env_card(self.env_id)  # an unknown env raises
         if self.gradient_steps is not None and (
             isinstance(self.gradient_steps, bool)
             or not isinstance(self.gradient_steps, int | np.integer)
@@ -464,10 +435,13 @@ def make_irl_problem(
 class AgentConfig:
     """Base of agent configs: frozen dataclasses with per-env defaults.
 
-    A subclass is a ``@dataclass(frozen=True)`` whose class attribute ``ENV_DEFAULTS`` maps env
-    ids to overrides of the field defaults; :meth:`for_env` applies them.
+    A subclass is a ``@dataclass(frozen=True)``. Its per-env defaults come from the env cards:
+    ``EnvCard.agent_defaults[DEFAULTS_KEY]`` (built-in agents), then the class attribute
+    ``ENV_DEFAULTS`` (``{env id: {field: value}}``, for agents outside this package); :meth:`for_env`
+    applies them, then the caller's overrides.
     """
 
+    DEFAULTS_KEY: ClassVar[str | None] = None
     ENV_DEFAULTS: ClassVar[Mapping[str, Mapping[str, Any]]] = {}
 
     @classmethod
@@ -480,7 +454,9 @@ class AgentConfig:
                 f"unknown {cls.__name__} field(s) {sorted(unknown)}; "
                 f"valid: {', '.join(sorted(names))}"
             )
-        return cls(**{**cls.ENV_DEFAULTS.get(env_id, {}), **overrides})  # type: ignore[call-arg]
+        card = env_card(env_id).agent_defaults.get(cls.DEFAULTS_KEY, {}) if cls.DEFAULTS_KEY else {}
+        defaults = {**card, **cls.ENV_DEFAULTS.get(env_id, {})}
+        return cls(**{**defaults, **overrides})  # type: ignore[call-arg]
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)  # type: ignore[call-overload]
@@ -501,8 +477,7 @@ class Agent:
     config_class: ClassVar[type | None] = None
 
     def __init__(self, env_id: str, seed: int, config=None):
-        if env_id not in ENV_IDS:
-            raise ValueError(f"unknown environment {env_id!r}; valid: {', '.join(ENV_IDS)}")
+        env_card(env_id)  # an unknown env raises
         self.env_id, self.seed = env_id, int(seed)
         self.config = self._resolve_config(config)
 

@@ -1,10 +1,10 @@
 """Demonstration datasets: collect expert rollouts, store them as Minari datasets, load them.
 
-    episodes = collect_episodes("BasisFruit-v0", "test", policy, transitions=10_000, seed=0)
+    episodes = collect_episodes("BasisFruit-v1", "test", policy, transitions=10_000, seed=0)
     dataset_id = write_dataset(
-        episodes, env_id="BasisFruit-v0", task="test", expert={"kind": "planner"}, seed=0
+        episodes, env_id="BasisFruit-v1", task="test", expert={"kind": "planner"}, seed=0
     )
-    demos = load_demonstrations(dataset_id, env_id="BasisFruit-v0", transitions=1_000)  # agents
+    demos = load_demonstrations(dataset_id, env_id="BasisFruit-v1", transitions=1_000)  # agents
     truth = load_evaluation_data(dataset_id, transitions=1_000)  # metrics only, never agents
 
 See :mod:`basis_bench.demos.collect` for the seed streams and :mod:`basis_bench.demos.dataset`

@@ -23,6 +23,7 @@ from rich.table import Table
 from basis_bench.arguments import positive_int
 from basis_bench.demos.dataset import dataset_root, describe_dataset, list_datasets
 from basis_bench.demos.errors import DatasetError
+from basis_bench.envs import env_card
 
 __all__ = ["add_demos_commands", "cmd_list", "cmd_show"]
 
@@ -34,7 +35,7 @@ def add_demos_commands(commands: argparse._SubParsersAction) -> None:
     root_help = "datasets root (default: $MINARI_DATASETS_PATH, else ~/.minari/datasets)"
 
     make = subcommands.add_parser("make", help="collect expert demonstrations into a dataset")
-    make.add_argument("--env", required=True, help="environment id, e.g. BasisFruit-v0")
+    make.add_argument("--env", required=True, help="environment id, e.g. BasisFruit-v1")
     make.add_argument("--task", default="test", help="task name (default: test)")
     amount = make.add_mutually_exclusive_group(required=True)
     amount.add_argument("--transitions", type=positive_int, help="at least N transitions")
@@ -60,7 +61,7 @@ def add_demos_commands(commands: argparse._SubParsersAction) -> None:
     show = subcommands.add_parser(
         "show", help="what a dataset holds, where it came from, and whether it verifies"
     )
-    show.add_argument("dataset_id", help="e.g. basis-bench/fruit-test-planner-greedy-s0-v0")
+    show.add_argument("dataset_id", help="e.g. basis-bench/fruit-test-planner-greedy-s0-v1")
     show.add_argument("--root", help=root_help)
     show.add_argument("--json", action="store_true", help="print the description as JSON")
     show.set_defaults(run=cmd_show)
@@ -70,16 +71,13 @@ def cmd_make(args: argparse.Namespace, console: Console) -> int:
     """Collect demonstrations of an env's expert and write them as a dataset."""
     from basis_bench.demos.collect import collect_episodes
     from basis_bench.demos.dataset import write_dataset
-    from basis_bench.experts import DEFAULT, expert_provenance, load_expert
+    from basis_bench.experts import DEFAULT, expert_description, load_expert
 
     temperature = None if args.greedy else DEFAULT if args.temperature is None else args.temperature
     policy = load_expert(args.env, args.task, temperature)
-    expert = {
-        **expert_provenance(args.env),
-        "temperature": "greedy" if policy.temperature is None else policy.temperature,
-    }
-    keys = ("kind", "temperature", "sha256", "gamma", "lookahead")
-    expert = {k: expert[k] for k in keys if k in expert}
+    expert = expert_description(args.env, policy.temperature)
+    if policy.temperature is None:
+        expert["temperature"] = "greedy"
     episodes = collect_episodes(
         args.env,
         args.task,
@@ -87,7 +85,7 @@ def cmd_make(args: argparse.Namespace, console: Console) -> int:
         transitions=args.transitions,
         episodes=args.episodes,
         seed=args.seed,
-        workers=args.workers or (1 if args.env == "BasisFruit-v0" else os.cpu_count() or 1),
+        workers=args.workers or env_card(args.env).workers(os.cpu_count()),
     )
     expert["mean_return"] = float(sum(e.total_return for e in episodes) / len(episodes))
     try:

@@ -206,7 +206,7 @@ def collect_episodes(
     (``kind="eval"``) never share a start.
 
     Arguments:
-        env_id: a basis-bench environment id, e.g. ``"BasisFruit-v0"``.
+        env_id: a basis-bench environment id, e.g. ``"BasisFruit-v1"``.
         task: the task, as accepted by :meth:`~basis_bench.tasks.TaskSpace.task`.
         policy: ``policy(obs, rng) -> int`` or an object with ``act(obs, rng) -> int``; such an
             object may also have ``start_episode(env)``, called after each reset with the env

@@ -4,8 +4,8 @@
 reads it when ``MINARI_DATASETS_PATH`` points at its root::
 
     <root>/basis-bench/namespace_metadata.json
-    <root>/basis-bench/fruit-test-planner-greedy-s0-v0/data/metadata.json
-    <root>/basis-bench/fruit-test-planner-greedy-s0-v0/data/main_data.hdf5
+    <root>/basis-bench/fruit-test-planner-greedy-s0-v1/data/metadata.json
+    <root>/basis-bench/fruit-test-planner-greedy-s0-v1/data/main_data.hdf5
 
 *root* is the ``root`` argument, else ``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``
 (Minari's own default). Per episode Minari stores ``observations`` (``T + 1`` rows),
@@ -14,8 +14,8 @@ seed, and, in ``infos/reward_features``, the reward features (``T`` rows: row ``
 step ``t``, there is no row for the reset).
 
 **Ids** follow Minari's ``namespace/name-vN`` rule. The default id is
-``basis-bench/<env>-<task>-<expert kind>[-<temperature>]-s<seed>-v0``, e.g.
-``basis-bench/fruit-train0-dqn-t0p5-s3-v0`` (env ``BasisFruit-v0`` without ``Basis`` and the
+``basis-bench/<env>-<task>-<expert kind>[-<temperature>]-s<seed>-v1``, e.g.
+``basis-bench/fruit-train0-dqn-t0p5-s3-v1`` (env ``BasisFruit-v1`` without ``Basis`` and the
 version; ``/`` dropped from task names; a task that is not the suite task of its name gets a
 hash of its weights and parameters; ``.`` in a temperature written ``p``).
 
@@ -99,6 +99,11 @@ DEFAULT_ROOT = Path("~/.minari/datasets")
 """The datasets root when neither ``root`` nor ``$MINARI_DATASETS_PATH`` is given (Minari's)."""
 
 NAMESPACE = "basis-bench"
+
+DATASET_VERSION = 1
+"""The version of the default dataset ids (``...-v1``). Bumped whenever what a default id
+holds changes; ids of an earlier version refuse to load. v1 (2026-12-15): ``BasisFruit-v1`` and
+its test task red 0.65 / orange 0.35, the 5-step driving experts."""
 """The Minari namespace of default dataset ids."""
 
 RECORD_KEY = "basis_bench"
@@ -214,7 +219,7 @@ def dataset_root(root: str | os.PathLike | None = None) -> Path:
 
 
 def default_dataset_id(env_id: str, task: TaskSpec, expert: Mapping, seed: int) -> str:
-    """The default id ``basis-bench/<env>-<task>-<kind>[-<temperature>]-s<seed>-v0``.
+    """The default id ``basis-bench/<env>-<task>-<kind>[-<temperature>]-s<seed>-v1``.
 
     See the module docstring. Raises :class:`ValueError` for an unknown env or task or an
     expert without a ``kind``.
@@ -233,7 +238,7 @@ def default_dataset_id(env_id: str, task: TaskSpec, expert: Mapping, seed: int) 
         parts.append(_temperature_tag(expert["temperature"]))
     parts.append(f"s{seed}")
     name = re.sub(r"[^-_A-Za-z0-9]", "-", "-".join(parts))
-    return f"{NAMESPACE}/{name}-v0"
+    return f"{NAMESPACE}/{name}-v{DATASET_VERSION}"
 
 
 def list_datasets(root: str | os.PathLike | None = None) -> list[str]:
@@ -580,8 +585,14 @@ class _Stored:
 def _check_id(dataset_id: str) -> None:
     if not isinstance(dataset_id, str) or not _ID_RE.fullmatch(dataset_id) or "//" in dataset_id:
         raise DatasetError(
-            f"malformed dataset id {dataset_id!r}; ids look like 'namespace/name-v0' "
+            f"malformed dataset id {dataset_id!r}; ids look like 'namespace/name-v1' "
             "(letters, digits, '-' and '_', an optional namespace, a version -vN)"
+        )
+    name, _, version = dataset_id.rpartition("-v")
+    if dataset_id.startswith(NAMESPACE + "/") and int(version) < DATASET_VERSION:
+        raise DatasetError(
+            f"dataset {dataset_id!r} is of an earlier basis-bench version: its content changed "
+            f"since; use '{name}-v{DATASET_VERSION}' (collect it with `basis-bench demos make`)"
         )
 
 
@@ -791,7 +802,7 @@ def load_demonstrations(
     * ``trajectories=N``: the first ``N`` whole episodes.
 
     Arguments:
-        dataset_id: the Minari id, e.g. ``"basis-bench/fruit-test-planner-greedy-s0-v0"``.
+        dataset_id: the Minari id, e.g. ``"basis-bench/fruit-test-planner-greedy-s0-v1"``.
         root: the datasets root (see :func:`dataset_root`).
         env_id: if given, the dataset must be of this environment.
         observation_shape: if given, the dataset's observations must have this shape.

@@ -1,50 +1,60 @@
-"""basis-bench's multi-task environments and their registration with gymnasium.
+"""basis-bench's multi-task environments, their cards and their registration with gymnasium.
 
 =====================  =========================================  ==========================
 id                     class                                      simulator
 =====================  =========================================  ==========================
-BasisFruit-v0          :class:`~.fruit.BasisFruitEnv`             MiniGrid
+BasisFruit-v1          :class:`~.fruit.BasisFruitEnv`             MiniGrid
 BasisHighway-v0        :class:`~.highway.BasisHighwayEnv`         highway-env highway-fast
 BasisRoundabout-v0     :class:`~.roundabout.BasisRoundaboutEnv`   highway-env roundabout-v1
 =====================  =========================================  ==========================
+
+Each env's facts beyond its class (expert, budgets, network shape, ...) are on its
+:class:`~.card.EnvCard` (:mod:`.cards`); code outside ``envs/`` reads them with
+:func:`env_card`.
 """
 
 from __future__ import annotations
 
-import gymnasium
-
+from basis_bench.envs.card import (
+    EnvCard,
+    ExpertCard,
+    NetworkCard,
+    env_card,
+    env_ids,
+    env_spaces,
+    load_entry_point,
+    register_env,
+    retire_env,
+)
+from basis_bench.envs.cards import BUILT_IN, RETIRED
 from basis_bench.tasks import TaskSpace
 
-ENV_IDS = ("BasisFruit-v0", "BasisHighway-v0", "BasisRoundabout-v0")
+__all__ = [
+    "ENV_IDS",
+    "EnvCard",
+    "ExpertCard",
+    "NetworkCard",
+    "env_card",
+    "env_ids",
+    "env_spaces",
+    "load_entry_point",
+    "register_env",
+    "register_envs",
+    "task_space",
+]
 
-_ENTRY_POINTS = {
-    "BasisFruit-v0": "basis_bench.envs.fruit:BasisFruitEnv",
-    "BasisHighway-v0": "basis_bench.envs.highway:BasisHighwayEnv",
-    "BasisRoundabout-v0": "basis_bench.envs.roundabout:BasisRoundaboutEnv",
-}
-
-
-_VECTOR_ENTRY_POINTS = {
-    # gym.make_vec("BasisFruit-v0", num_envs=256, vectorization_mode="vector_entry_point")
-    "BasisFruit-v0": "basis_bench.envs.fruit_vector:FruitVectorEnv",
-}
+ENV_IDS = tuple(card.env_id for card in BUILT_IN)
+"""basis-bench's own environments (:func:`env_ids` also lists envs registered from cards)."""
 
 
 def register_envs() -> None:
-    """Register the environments with gymnasium (idempotent: gymnasium only warns on repeats)."""
-    for env_id, entry_point in _ENTRY_POINTS.items():
-        if env_id not in gymnasium.registry:
-            # No max_episode_steps: each env truncates itself at its fixed horizon.
-            gymnasium.register(
-                id=env_id,
-                entry_point=entry_point,
-                vector_entry_point=_VECTOR_ENTRY_POINTS.get(env_id),
-            )
+    """Register the built-in environments with gymnasium (idempotent)."""
+    for card in BUILT_IN:
+        register_env(card)
+    for old, new in RETIRED.items():
+        retire_env(old, new)
 
 
 def task_space(env_id: str) -> TaskSpace:
     """The :class:`~basis_bench.tasks.TaskSpace` (terms, parameters, suite) of a registered env."""
-    if env_id not in _ENTRY_POINTS:
-        raise ValueError(f"unknown environment {env_id!r}; valid: {', '.join(ENV_IDS)}")
-    env_class = gymnasium.envs.registration.load_env_creator(_ENTRY_POINTS[env_id])
-    return env_class.task_space
+    return env_card(env_id).task_space

@@ -1,4 +1,4 @@
-"""BasisFruit-v0: the paper's Fruit-Picking gridworld, on MiniGrid."""
+"""BasisFruit-v1: the paper's Fruit-Picking gridworld, on MiniGrid."""
 
 from __future__ import annotations
 
@@ -23,8 +23,24 @@ FRUIT_COLOUR_INDEX = {"red": COLOR_TO_IDX["red"], "green": COLOR_TO_IDX["green"]
 """Colour channel of a fruit in the observation. MiniGrid has no orange, so orange takes 6, the
 first index MiniGrid does not use (its colours are 0-5)."""
 
+# The observation's encoding (MiniGrid's compact grid), for code that reads observations.
+EMPTY_CELL = OBJECT_TO_IDX["empty"]
+"""Object type (channel 0) of an empty cell: 1."""
+WALL_CELL = OBJECT_TO_IDX["wall"]
+"""Object type of a wall: 2."""
+FRUIT_CELL = OBJECT_TO_IDX["ball"]
+"""Object type of a fruit: 6."""
+AGENT_CELL = OBJECT_TO_IDX["agent"]
+"""Object type of the agent's cell: 10 (its colour channel is red, its direction channel 0-3)."""
+AGENT_COLOUR = COLOR_TO_IDX["red"]
+"""Colour channel of the agent's cell."""
+TURN_LEFT, TURN_RIGHT, FORWARD, PICKUP = 0, 1, 2, 3
+"""The actions."""
+DIRECTION_STEPS = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]])
+"""``(dx, dy)`` of the agent's directions 0 right (+x), 1 down (+y), 2 left, 3 up."""
+
 FRUIT_TASKS = TaskSpace(
-    env_id="BasisFruit-v0",
+    env_id="BasisFruit-v1",
     terms=FRUIT_COLOURS,
     params=(),
     train_specs=(
@@ -39,7 +55,7 @@ FRUIT_TASKS = TaskSpace(
 )
 
 PAPER_TEST_WEIGHTS = {"red": 0.8, "orange": 0.2, "green": 0.0}
-"""The paper's Fruit test weights, as a task: ``gym.make("BasisFruit-v0", task={"weights":
+"""The paper's Fruit test weights, as a task: ``gym.make("BasisFruit-v1", task={"weights":
 PAPER_TEST_WEIGHTS})``."""
 
 
@@ -51,7 +67,7 @@ class Fruit(Ball):
         self.colour = colour
 
     def encode(self) -> tuple[int, int, int]:
-        return OBJECT_TO_IDX["ball"], FRUIT_COLOUR_INDEX[self.colour], 0
+        return FRUIT_CELL, FRUIT_COLOUR_INDEX[self.colour], 0
 
     def render(self, img: np.ndarray) -> None:
         fill_coords(img, point_in_circle(0.5, 0.5, 0.31), FRUIT_RGB[self.colour])
@@ -101,7 +117,7 @@ class BasisFruitEnv(MultiTaskMixin, MiniGridEnv):
 
     A batched engine with exactly these dynamics is
     :class:`~basis_bench.envs.fruit_vector.FruitVectorEnv`:
-    ``gym.make_vec("BasisFruit-v0", num_envs=256, vectorization_mode="vector_entry_point")``.
+    ``gym.make_vec("BasisFruit-v1", num_envs=256, vectorization_mode="vector_entry_point")``.
 
     Arguments:
         task: a task name (``"train/0"``, ``"test"``...), a :class:`~basis_bench.tasks.Task` or a
@@ -109,6 +125,13 @@ class BasisFruitEnv(MultiTaskMixin, MiniGridEnv):
         task_obs: ``None`` (default), ``"onehot"`` or ``"vector"``.
         max_steps: episode length.
         render_mode: ``"rgb_array"`` or ``"human"``.
+
+    **Version History**
+
+    * v1 (2026-12-15): the test task weighs red 0.65 / orange 0.35 (v0 began with the paper's
+      0.8 / 0.2 and later used 0.6 / 0.4, both under the v0 id); ``BasisFruit-v0`` now refuses
+      to load and names v1.
+    * v0: initial release.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -169,7 +192,7 @@ class BasisFruitEnv(MultiTaskMixin, MiniGridEnv):
 
     def step(self, action):
         if isinstance(action, bool | np.bool_) or not self.action_space.contains(action):
-            raise ValueError(f"action {action!r} is invalid for BasisFruit-v0; valid: 0, 1, 2, 3")
+            raise ValueError(f"action {action!r} is invalid for BasisFruit-v1; valid: 0, 1, 2, 3")
         self.step_count += 1
         features = np.zeros(len(FRUIT_COLOURS))
         picked = None
@@ -196,5 +219,58 @@ class BasisFruitEnv(MultiTaskMixin, MiniGridEnv):
 
     def _encode(self) -> np.ndarray:
         obs = self.grid.encode()
-        obs[self.agent_pos] = (OBJECT_TO_IDX["agent"], COLOR_TO_IDX["red"], self.agent_dir)
+        obs[self.agent_pos] = (AGENT_CELL, AGENT_COLOUR, self.agent_dir)
         return obs
+
+
+def batch_reward_features(obs, actions, next_obs=None) -> np.ndarray:
+    """The reward features ``(red, orange, green)`` of a batch of transitions.
+
+    A fruit of colour ``c`` is picked, feature ``c`` = 1, iff ``action == 3`` (pick up) and the
+    cell in front of the agent in ``obs`` holds a fruit of colour ``c``. ``obs`` is the env's
+    compact grid, indexed ``[x, y, channel]``: channel 0 the object type (6 fruit, 10 agent),
+    channel 1 the colour (0 red, 6 orange, 1 green), channel 2 the agent's direction (0 right
+    ``+x``, 1 down ``+y``, 2 left, 3 up). ``next_obs`` is not needed and is ignored. These are
+    the features the env reports in ``info["reward_features"]`` (tested on rollouts).
+
+    Arguments:
+        obs: ``(B, 8, 8, 3)`` grid observations (the ``"observation"`` entry under
+            ``task_obs``; a dict observation is accepted and that entry used).
+        actions: ``(B,)`` actions.
+
+    Returns:
+        ``(B, 3)`` float64 features.
+
+    Raises:
+        ValueError: for a grid without exactly one agent, or an invalid direction.
+    """
+    if isinstance(obs, dict):
+        obs = obs["observation"]
+    grid = np.asarray(obs)
+    if grid.ndim != 4 or grid.shape[-1] != 3:
+        raise ValueError(
+            f"fruit observations must be a batch of (W, H, 3) grids, got shape {grid.shape}"
+        )
+    actions = np.asarray(actions).reshape(-1)
+    batch, width, height = grid.shape[:3]
+    if len(actions) != batch:
+        raise ValueError(f"{batch} observations but {len(actions)} actions")
+    colour_index = np.array([FRUIT_COLOUR_INDEX[c] for c in FRUIT_COLOURS])
+    is_agent = grid[..., 0] == AGENT_CELL
+    agents = is_agent.reshape(batch, -1).sum(axis=1)
+    if np.any(agents != 1):
+        bad = int(np.flatnonzero(agents != 1)[0])
+        raise ValueError(f"observation {bad} holds {agents[bad]} agents; expected exactly one")
+    x, y = np.divmod(is_agent.reshape(batch, -1).argmax(axis=1), height)
+    rows = np.arange(batch)
+    direction = grid[rows, x, y, 2].astype(np.int64)
+    if np.any((direction < 0) | (direction > 3)):
+        raise ValueError("an agent's direction (channel 2) is outside 0-3")
+    fx = x + DIRECTION_STEPS[direction, 0]
+    fy = y + DIRECTION_STEPS[direction, 1]
+    inside = (fx >= 0) & (fx < width) & (fy >= 0) & (fy < height)
+    fx, fy = np.clip(fx, 0, width - 1), np.clip(fy, 0, height - 1)
+    fruit_in_front = inside & (grid[rows, fx, fy, 0] == FRUIT_CELL)
+    picked = fruit_in_front & (actions == PICKUP)
+    colour = grid[rows, fx, fy, 1]
+    return (picked[:, None] & (colour[:, None] == colour_index[None, :])).astype(np.float64)

@@ -1,8 +1,8 @@
-"""A batched Fruit-Picking engine: ``BasisFruit-v0`` for N envs at once, as a gymnasium VectorEnv.
+"""A batched Fruit-Picking engine: ``BasisFruit-v1`` for N envs at once, as a gymnasium VectorEnv.
 
 :class:`FruitVectorEnv` holds N Fruit-Picking gridworlds in a few numpy arrays and steps them
 all with array operations, without MiniGrid objects; it is the ``vector_entry_point`` of
-``BasisFruit-v0``, so ``gym.make_vec("BasisFruit-v0", num_envs=256,
+``BasisFruit-v1``, so ``gym.make_vec("BasisFruit-v1", num_envs=256,
 vectorization_mode="vector_entry_point")`` builds it.
 
 **Equivalence with** :class:`~basis_bench.envs.fruit.BasisFruitEnv`. Env ``i`` of the batch is
@@ -106,7 +106,7 @@ _PICKED_NAMES = np.array([None, *FRUIT_COLOURS], dtype=object)
 
 
 class FruitVectorEnv(gymnasium.vector.VectorEnv):
-    """Fruit-Picking (``BasisFruit-v0``) for ``num_envs`` envs at once, stepped with numpy.
+    """Fruit-Picking (``BasisFruit-v1``) for ``num_envs`` envs at once, stepped with numpy.
 
     Each sub-environment is exactly :class:`~basis_bench.envs.fruit.BasisFruitEnv`: an 8x8
     walled grid whose 6x6 interior holds the agent and 3 red, 3 orange and 3 green fruits; a

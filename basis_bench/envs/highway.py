@@ -82,6 +82,10 @@ class BasisHighwayEnv(DrivingTaskMixin, HighwayEnvFast):
         render_mode: ``"rgb_array"`` or ``"human"`` (set ``SDL_VIDEODRIVER=offscreen`` headless).
         fast_sim: simulate with basis-bench's faster, trajectory-identical road (default) or
             with stock highway-env (for comparison).
+
+    **Version History**
+
+    * v0: initial release.
     """
 
     task_space = HIGHWAY_TASKS

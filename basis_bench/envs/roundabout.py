@@ -71,6 +71,10 @@ class BasisRoundaboutEnv(DrivingTaskMixin, ConnectedLaneRoundaboutEnv):
     **Info**: ``reward_features``, ``task``, ``crashed``, ``speed``, ``lane``, ``action``.
 
     Arguments: as :class:`~basis_bench.envs.highway.BasisHighwayEnv`.
+
+    **Version History**
+
+    * v0: initial release.
     """
 
     task_space = ROUNDABOUT_TASKS

@@ -18,9 +18,11 @@ from rich.console import Console
 from rich.table import Table
 
 from basis_bench.arguments import positive_int
-from basis_bench.envs import ENV_IDS
+from basis_bench.envs import ENV_IDS, env_card, env_ids
 
-DRIVING_ENV_IDS = ("BasisHighway-v0", "BasisRoundabout-v0")
+def trained_expert_envs() -> tuple[str, ...]:
+    """The envs whose expert is trained (``basis-bench experts train``): their cards say how."""
+    return tuple(e for e in env_ids() if env_card(e).expert.training)
 
 
 def add_experts_commands(commands: argparse._SubParsersAction) -> None:
@@ -51,7 +53,7 @@ def add_experts_commands(commands: argparse._SubParsersAction) -> None:
     experts.set_defaults(run=cmd_experts)
     sub = experts.add_subparsers(dest="experts_command")
     train = sub.add_parser("train", help="train a driving expert and install its checkpoint")
-    train.add_argument("--env", required=True, choices=DRIVING_ENV_IDS)
+    train.add_argument("--env", required=True, choices=trained_expert_envs())
     train.add_argument(
         "--steps", type=positive_int, default=None, help="env steps (default: the env's recipe)"
     )
@@ -123,10 +125,10 @@ def _report_table(report: dict) -> Table:
 def cmd_train(args: argparse.Namespace, console: Console) -> int:
     from dataclasses import replace
 
-    from basis_bench.experts.dqn import EXPERT_CONFIGS, train_expert
+    from basis_bench.experts.dqn import train_expert, training_config
 
     run_dir = args.run_dir or Path(".cache") / "experts" / args.env
-    config = replace(EXPERT_CONFIGS[args.env], seed=args.seed)
+    config = training_config(args.env, seed=args.seed)
     if args.steps is not None:
         config = replace(config, total_steps=args.steps)
     command = "basis-bench " + " ".join(shlex.quote(a) for a in sys.argv[1:])
@@ -139,9 +141,9 @@ def cmd_train(args: argparse.Namespace, console: Console) -> int:
 
 def _env_list(text: str) -> list[str]:
     ids = [t.strip() for t in text.split(",") if t.strip()]
-    unknown = [i for i in ids if i not in ENV_IDS]
+    unknown = [i for i in ids if i not in env_ids()]
     if unknown or not ids:
         raise argparse.ArgumentTypeError(
-            f"unknown env id(s) {unknown}; valid: {', '.join(ENV_IDS)}"
+            f"unknown env id(s) {unknown}; valid: {', '.join(env_ids())}"
         )
     return ids

@@ -34,7 +34,7 @@ import torch
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from torch import nn
 
-import basis_bench
+from basis_bench.envs import task_space
 from basis_bench.provenance import package_versions
 from basis_bench.tasks import Task
 
@@ -63,13 +63,12 @@ class DQNConfig:
     seed: int = 0
 
 
-EXPERT_CONFIGS = {
-    "BasisHighway-v0": DQNConfig(total_steps=100_000, test_task_share=0.5),
-    # The roundabout observes absolute coordinates; yielding at the entry depends on where the
-    # others are relative to the ego, which a small MLP learns slowly from absolute inputs.
-    "BasisRoundabout-v0": DQNConfig(total_steps=150_000, ego_relative=True, test_task_share=0.5),
-}
-"""The configuration each committed driving expert was trained with (``experts train``)."""
+def training_config(env_id: str, **overrides) -> DQNConfig:
+    """The configuration the env's committed expert was trained with (its card's
+    ``expert.training``), updated by ``overrides``."""
+    from basis_bench.envs import env_card
+
+    return DQNConfig(**{**env_card(env_id).expert.training, **overrides})
 
 
 class QNetwork(nn.Module):
@@ -153,7 +152,7 @@ class DrivingExpert:
         danger_lookahead: int | None = None,
     ):
         self.network = network.eval()
-        space = basis_bench.task_space(env_id)
+        space = task_space(env_id)
         task = space.task(task)
         self.task = task
         self.task_code = torch.as_tensor(space.vector(task))[None]
@@ -440,10 +439,61 @@ def train_expert(env_id: str, config: DQNConfig, run_dir: Path, command: str) ->
     write_json_atomic(provenance, path.with_suffix(".json"))
     # Mean return of the trained network alone, greedy, on each task of the suite, on
     # evaluation seeds (`basis-bench experts` measures the expert with its lookahead search).
-    space = basis_bench.task_space(env_id)
+    space = task_space(env_id)
     provenance["greedy_return"] = {
-        name: evaluate(env_id, task, load_expert(env_id, task, None, 0), 10, config.seed).mean
+        name: evaluate(env_id, task, load_expert(env_id, task, None, lookahead=0), 10, config.seed).mean
         for name, task in space.tasks.items()
     }
     write_json_atomic(provenance, path.with_suffix(".json"))
     return provenance
+
+
+class DrivingExpertFactory:
+    """The expert factory of the driving cards: the committed DQN of the env (its sha256
+    checked on load) with the card's lookahead settings."""
+
+    @staticmethod
+    def q_function(env_id: str, task: Task, settings: dict):
+        from basis_bench.experts import checkpoint_path, file_sha256
+
+        path = checkpoint_path(env_id)
+        if not path.exists():
+            raise FileNotFoundError(
+                f"no expert checkpoint for {env_id} at {path}; train one with "
+                f"`basis-bench experts train --env {env_id}`"
+            )
+        record = _provenance_file(env_id)
+        digest = file_sha256(path)
+        if record["sha256"] != digest:
+            raise ValueError(
+                f"expert checkpoint {path} has sha256 {digest}, but its provenance file says "
+                f"{record['sha256']}: the file was changed or truncated; retrain it with "
+                f"`basis-bench experts train --env {env_id}`"
+            )
+        config = record["config"]
+        network = make_network(env_id, config["hidden"], config.get("ego_relative", False))
+        network.load_state_dict(torch.load(path, weights_only=True))
+        lookahead = settings["lookahead"]
+        expert = DrivingExpert(
+            network,
+            env_id,
+            task,
+            lookahead,
+            gamma=config["gamma"],
+            danger_lookahead=settings["danger_lookahead"] if lookahead else 0,
+        )
+        return expert.q_values
+
+    @staticmethod
+    def identity(env_id: str, settings: dict) -> dict:
+        """The provenance file's record (kind, sha256, config, ...) and the lookahead."""
+        return {**_provenance_file(env_id), "lookahead": settings["lookahead"]}
+
+
+def _provenance_file(env_id: str) -> dict:
+    from basis_bench.experts import checkpoint_path
+
+    return json.loads(checkpoint_path(env_id).with_suffix(".json").read_text())
+
+
+DRIVING_EXPERT = DrivingExpertFactory()

@@ -1,4 +1,4 @@
-"""A planning expert for BasisFruit-v0 that reads the fully observed grid.
+"""A planning expert for BasisFruit-v1 that reads the fully observed grid.
 
 For each colour with a non-zero weight, a backward breadth-first search over the agent's
 (x, y, direction) states gives the number of actions to the next pickup of that colour. The value
@@ -23,12 +23,21 @@ from collections import deque
 
 import numpy as np
 
-from basis_bench.envs.fruit import FRUIT_COLOUR_INDEX, FRUIT_COLOURS
+from basis_bench.envs.fruit import (
+    AGENT_CELL,
+    DIRECTION_STEPS,
+    EMPTY_CELL,
+    FORWARD,
+    FRUIT_CELL,
+    FRUIT_COLOUR_INDEX,
+    FRUIT_COLOURS,
+    PICKUP,
+    TURN_LEFT,
+    TURN_RIGHT,
+)
 from basis_bench.tasks import Task
 
-AGENT, FRUIT, EMPTY = 10, 6, 1
-TURN_LEFT, TURN_RIGHT, FORWARD, PICKUP = 0, 1, 2, 3
-DIRECTIONS = ((1, 0), (0, 1), (-1, 0), (0, -1))  # MiniGrid: right, down, left, up
+DIRECTIONS = tuple(tuple(int(v) for v in step) for step in DIRECTION_STEPS)
 UNREACHABLE = 10**6
 
 PLANNER_GAMMA = 0.8
@@ -52,7 +61,7 @@ class FruitPlanner:
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         """``Q(s, a)`` for the 4 actions of the observed grid ``(8, 8, 3)``."""
         grid = np.asarray(obs)
-        (x,), (y,) = np.nonzero(grid[..., 0] == AGENT)
+        (x,), (y,) = np.nonzero(grid[..., 0] == AGENT_CELL)
         direction = int(grid[x, y, 2])
         fruit = self._fruit_colours(grid)
         value = self._value_table(fruit)
@@ -61,7 +70,7 @@ class FruitPlanner:
         q[TURN_RIGHT] = self.gamma * value[x, y, (direction + 1) % 4]
         dx, dy = DIRECTIONS[direction]
         fx, fy = x + dx, y + dy
-        blocked = grid[fx, fy, 0] != EMPTY
+        blocked = grid[fx, fy, 0] != EMPTY_CELL
         q[FORWARD] = (
             self.gamma * value[x, y, direction]
             if blocked
@@ -82,7 +91,7 @@ class FruitPlanner:
         """Colour index (into FRUIT_COLOURS) of the fruit on each cell, -1 where there is none."""
         colours = np.full(grid.shape[:2], -1)
         for i, colour in enumerate(FRUIT_COLOURS):
-            colours[(grid[..., 0] == FRUIT) & (grid[..., 1] == FRUIT_COLOUR_INDEX[colour])] = i
+            colours[(grid[..., 0] == FRUIT_CELL) & (grid[..., 1] == FRUIT_COLOUR_INDEX[colour])] = i
         # Walls and fruits block; the agent's own cell is free.
         return colours
 
@@ -124,3 +133,18 @@ class FruitPlanner:
                     steps[state] = n
                     queue.append(state)
         return steps
+
+
+class PlannerFactory:
+    """The expert factory of Fruit's card: a :class:`FruitPlanner` per task."""
+
+    @staticmethod
+    def q_function(env_id: str, task: Task, settings: dict):
+        return FruitPlanner(task, **settings).q_values
+
+    @staticmethod
+    def identity(env_id: str, settings: dict) -> dict:
+        return {"kind": "planner", "module": __name__, "gamma": settings.get("gamma", PLANNER_GAMMA)}
+
+
+PLANNER = PlannerFactory()

@@ -23,17 +23,16 @@ from pathlib import Path
 
 import numpy as np
 
-import basis_bench
 from basis_bench.demos.collect import collect_episodes
+from basis_bench.envs import env_spaces, task_space
 from basis_bench.experts import (
-    DEFAULT_TEMPERATURE,
-    DRIVING_DANGER_LOOKAHEAD,
-    DRIVING_LOOKAHEAD,
-    EXPERT_IDENTITY,
-    expert_provenance,
+    default_temperature,
+    expert_description,
+    expert_settings,
     load_expert,
     random_policy,
 )
+from basis_bench.version import __version__
 
 DEFAULT_CACHE = Path(".cache") / "expert-report"
 """Where ``basis-bench experts`` keeps each row's returns (``--cache``)."""
@@ -99,17 +98,17 @@ def expert_report(
 ) -> dict:
     """The rows of ``basis-bench experts`` for one env (``on_row(row)`` is called as each is
     measured, for progress). With ``cache_dir``, rows measured before are read from there."""
-    space = basis_bench.task_space(env_id)
+    space = task_space(env_id)
     test = space.test[0]
-    temperature = DEFAULT_TEMPERATURE[env_id]
-    lookahead = DRIVING_LOOKAHEAD.get(env_id, 0)
+    temperature = default_temperature(env_id)
+    lookahead = expert_settings(env_id).get("lookahead", 0)
     # (row name, expert task or None for random, temperature, lookahead)
     plan = [
         (f"expert {test.name} (T={temperature:g})", test, temperature, lookahead),
         (f"expert {test.name} (greedy)", test, None, lookahead),
         ("random", None, None, 0),
     ]
-    if env_id != "BasisFruit-v0":  # what the lookahead adds to the driving DQN
+    if lookahead:  # what the lookahead adds to a driving DQN
         plan.append((f"expert {test.name} (DQN alone, greedy)", test, None, 0))
     first_other = len(plan)
     plan += [(f"expert {t.name}", t, temperature, lookahead) for t in space.train]
@@ -121,7 +120,7 @@ def expert_report(
             if task is None:
                 policy = random_policy(gym_action_count(env_id))
             else:
-                policy = load_expert(env_id, task, row_temperature, row_lookahead)
+                policy = load_expert(env_id, task, row_temperature, **_lookahead(env_id, row_lookahead))
             result = evaluate(env_id, test, policy, episodes, seed, workers)
             _write_row(cache_dir, env_id, key, result)
         results.append(result)
@@ -146,16 +145,19 @@ def expert_report(
 
 
 def gym_action_count(env_id: str) -> int:
-    import gymnasium as gym
+    return int(env_spaces(env_id)[1].n)
 
-    return int(gym.make(env_id).action_space.n)
+
+def _lookahead(env_id: str, lookahead: int) -> dict:
+    """The expert settings of a row's lookahead (none for an expert without one)."""
+    return {"lookahead": lookahead} if "lookahead" in expert_settings(env_id) else {}
 
 
 def _row_key(env_id, test, task, temperature, lookahead, episodes, seed) -> dict:
     """Everything a row's returns depend on (the random row: no expert)."""
     key = {
         "format": 1,
-        "basis_bench": basis_bench.__version__,
+        "basis_bench": __version__,
         "env_id": env_id,
         "scored_on": test.to_dict(),
         "episodes": episodes,
@@ -164,11 +166,12 @@ def _row_key(env_id, test, task, temperature, lookahead, episodes, seed) -> dict
     if task is None:
         return {**key, "policy": "random"}
     # The fields that identify a demonstrator's datasets, at this row's temperature and lookahead.
-    described = {**expert_provenance(env_id), "temperature": temperature, "lookahead": lookahead}
+    settings = expert_settings(env_id)
     policy = {
         "task": task.to_dict(),
-        **{k: described[k] for k in EXPERT_IDENTITY if k in described},
-        "danger_lookahead": DRIVING_DANGER_LOOKAHEAD if lookahead else 0,
+        "lookahead": lookahead,
+        **expert_description(env_id, temperature, **_lookahead(env_id, lookahead)),
+        "danger_lookahead": settings.get("danger_lookahead", 0) if lookahead else 0,
     }
     return {**key, "policy": policy}
 

@@ -157,13 +157,13 @@ def build_spec(args: argparse.Namespace):
         raise SweepError("give --envs (or a --profile)")
     if demos is None:
         raise SweepError("give --demos (or a --profile)")
-    from basis_bench.agents.protocol import DEFAULT_BUDGETS
+    from basis_bench.envs import env_card, env_ids
 
     budgets = {}
     for env_id in envs:
-        base = (profile.budgets.get(env_id) if profile else None) or DEFAULT_BUDGETS.get(env_id)
-        if base is None:
+        if env_id not in env_ids():
             continue  # an unknown env: the spec's check says so
+        base = profile.budgets_for(env_id) if profile else env_card(env_id).budgets_for("paper")
         budgets[env_id] = Budgets(
             pretrain_env_steps=base.pretrain_env_steps
             if args.pretrain_steps is None
@@ -193,7 +193,7 @@ def build_spec(args: argparse.Namespace):
             envs=profile.envs,
             demos=profile.demos,
             seeds=profile.seeds,
-            budgets={e: profile.budgets.get(e) or DEFAULT_BUDGETS[e] for e in profile.envs},
+            budgets={e: profile.budgets_for(e) for e in profile.envs},
             eval_episodes=profile.eval_episodes,
             heldout_episodes=profile.heldout_episodes,
             epic=profile.epic,

@@ -34,7 +34,7 @@ from basis_bench.demos import (
     write_dataset,
 )
 from basis_bench.demos.collect import start_episode
-from basis_bench.envs import task_space
+from basis_bench.envs import env_card, env_spaces, task_space
 from basis_bench.harness.records import atomic_write_json, read_json
 
 __all__ = [
@@ -56,10 +56,10 @@ REFERENCE_FORMAT = "basis-bench-reference/1"
 
 def expert_description(env_id: str) -> dict:
     """The dataset description of the env's default demonstrator (kind, temperature, gamma and,
-    for the driving experts, checkpoint sha256 and lookahead)."""
+    for the driving experts, checkpoint sha256 and lookahead), from its card and provenance."""
     from basis_bench import experts
 
-    return experts.expert_description(env_id, experts.load_expert(env_id, "test"))
+    return experts.expert_description(env_id)
 
 
 def demo_dataset_id(env_id: str, task: str, seed: int) -> str:
@@ -88,7 +88,7 @@ def ensure_dataset(env_id: str, task: str, seed: int, transitions: int, root: Pa
     except DatasetError:  # too small (or corrupted): collect again and replace it
         force = True
     expert = load_expert(env_id, task)
-    workers = 1 if env_id == "BasisFruit-v0" else max(1, min(2, os.cpu_count() or 1))
+    workers = env_card(env_id).workers(os.cpu_count())
     episodes = collect_episodes(
         env_id,
         task,
@@ -211,7 +211,7 @@ def _behaviour(env_id: str, rollout: EvalRollout) -> dict:
     from basis_bench.metrics import feature_expectations, fruit_colour_shares
 
     out = {"feature_expectations": feature_expectations(rollout.episodes, GAMMA).tolist()}
-    if env_id == "BasisFruit-v0":
+    if env_card(env_id).behaviour == "fruit_colour_shares":
         out["fruit_counts"] = fruit_colour_shares(rollout.episodes).counts.tolist()
     if rollout.lanes is not None:
         out["lanes"] = np.concatenate(rollout.lanes).tolist()
@@ -240,7 +240,7 @@ def ensure_reference(
         except Exception:  # unreadable: recompute
             pass
     expert = rollouts(env_id, task, load_expert(env_id, task), seed, eval_episodes)
-    n_actions = gym.make(env_id, task=task).action_space.n
+    n_actions = env_spaces(env_id)[1].n
     rand = rollouts(env_id, task, random_policy(n_actions), seed, eval_episodes)
     held = expert.episodes[: min(heldout_episodes, eval_episodes)]
     if heldout_episodes > eval_episodes:

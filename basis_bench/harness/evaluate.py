@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from basis_bench.envs import env_card, env_spaces
 from basis_bench.harness.data import GAMMA, load_reference, rollouts
 from basis_bench.harness.records import provenance, settings_sha256
 from basis_bench.harness.spec import Cell, SweepSpec, budgets_to_dict
@@ -104,13 +105,13 @@ def _reward_metrics(agent, cell: Cell, held: dict, agent_eps, epic: bool) -> dic
         actions = np.concatenate([held["actions"], actions])
         next_obs = np.concatenate([held["next_obs"], next_obs])
         features = np.concatenate([held["features"], features])
-        if cell.env_id == "BasisFruit-v0":
+        if env_card(cell.env_id).reward_features is not None:  # a function of any transition
             true = true_reward_function(cell.env_id, cell.task)
             transitions = None
-        else:
+        else:  # known on logged transitions only
             true = true_reward_function(cell.env_id, cell.task, logged=(next_obs, features))
             transitions = (obs, actions, next_obs)
-        n_actions = int(held.get("n_actions", 4 if cell.env_id == "BasisFruit-v0" else 5))
+        n_actions = int(env_spaces(cell.env_id)[1].n)
         estimate = epic_distance(
             true,
             lambda o, a, n: np.asarray(agent.reward(o, a, n), dtype=np.float64).reshape(-1),

@@ -4,7 +4,7 @@
 profile  agents                                      envs            seeds  demonstrations
 =======  ==========================================  ==============  =====  ===================
 smoke    every registered agent                      every env       1      30 (tiny budgets)
-quick    BASIS, its ablations and the baselines      BasisFruit-v0   3      100, 1000, 10000
+quick    BASIS, its ablations and the baselines      BasisFruit-v1   3      100, 1000, 10000
 paper    every registered agent                      every env       10     1, 3, 10, ... 10000
 =======  ==========================================  ==============  =====  ===================
 
@@ -23,8 +23,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
-from basis_bench.agents.protocol import DEFAULT_BUDGETS, Budgets
-from basis_bench.envs import ENV_IDS
+from basis_bench.budgets import Budgets
+from basis_bench.envs import ENV_IDS, env_card
 from basis_bench.harness.spec import SweepError
 
 __all__ = ["PROFILES", "Profile", "get_profile"]
@@ -52,7 +52,6 @@ class Profile:
     envs: tuple[str, ...]
     demos: tuple[int, ...]
     seeds: tuple[int, ...]
-    budgets: Mapping[str, Budgets] = field(default_factory=dict)
     eval_episodes: int = 10
     heldout_episodes: int = 4
     epic: bool = True
@@ -60,16 +59,11 @@ class Profile:
     agent_configs: Mapping[str, Mapping] = field(default_factory=dict)
     """Per-agent config overrides (agent -> {field: value}), the same for every cell."""
 
+    def budgets_for(self, env_id: str) -> Budgets:
+        """This profile's budgets on ``env_id``: the env card's for the profile's name (its
+        default, the paper's, where the card has none)."""
+        return env_card(env_id).budgets_for(self.name)
 
-_SMOKE_BUDGETS = {
-    "BasisFruit-v0": Budgets(pretrain_env_steps=512, irl_gradient_steps=5),
-    "BasisHighway-v0": Budgets(pretrain_env_steps=120, irl_gradient_steps=5),
-    "BasisRoundabout-v0": Budgets(pretrain_env_steps=120, irl_gradient_steps=5),
-}
-
-_QUICK_BUDGETS = {
-    "BasisFruit-v0": Budgets(pretrain_env_steps=8_000, irl_gradient_steps=200),
-}
 
 PROFILES: Mapping[str, Profile] = MappingProxyType(
     {
@@ -81,7 +75,6 @@ PROFILES: Mapping[str, Profile] = MappingProxyType(
             # Few expert steps: a driving expert searches ahead in the simulator at every step.
             demos=(30,),
             seeds=(0,),
-            budgets=_SMOKE_BUDGETS,
             eval_episodes=1,
             heldout_episodes=1,
             epic=False,
@@ -92,10 +85,9 @@ PROFILES: Mapping[str, Profile] = MappingProxyType(
             name="quick",
             description="Fruit: BASIS, ablations and baselines, 3 seeds (under 15 min, 2 cores)",
             agents=PAPER_AGENTS,
-            envs=("BasisFruit-v0",),
+            envs=("BasisFruit-v1",),
             demos=(100, 1_000, 10_000),
             seeds=(0, 1, 2),
-            budgets=_QUICK_BUDGETS,
             eval_episodes=5,
             heldout_episodes=2,
             epic=True,
@@ -108,7 +100,6 @@ PROFILES: Mapping[str, Profile] = MappingProxyType(
             envs=tuple(ENV_IDS),
             demos=(1, 3, 10, 30, 100, 300, 1_000, 3_000, 10_000),
             seeds=tuple(range(10)),
-            budgets=dict(DEFAULT_BUDGETS),
             eval_episodes=20,
             heldout_episodes=10,
             epic=True,

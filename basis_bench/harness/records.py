@@ -11,7 +11,7 @@ A record (``format`` :data:`RECORD_FORMAT`) is::
 
     {
       "format": "basis-bench-result/1",
-      "cell_id": "basis--BasisFruit-v0--test--n100--s0",
+      "cell_id": "basis--BasisFruit-v1--test--n100--s0",
       "cell": {"agent", "env_id", "task", "n_demos", "seed"},
       "settings": {...}, "settings_sha256": "...",   # budgets, eval sizes, agent config overrides
       "status": "ok" | "failed",

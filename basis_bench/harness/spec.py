@@ -17,8 +17,8 @@ import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
-from basis_bench.agents.protocol import DEFAULT_BUDGETS, Budgets
-from basis_bench.envs import ENV_IDS, task_space
+from basis_bench.budgets import Budgets
+from basis_bench.envs import env_card, env_ids, task_space
 
 __all__ = [
     "MAX_DEMONSTRATIONS",
@@ -127,7 +127,7 @@ class SweepSpec:
         demos: demonstration counts (transitions).
         seeds: run seeds; seed ``s`` selects the demo, eval and pre-training seed streams of
             ``s`` (disjoint from one another, see :mod:`basis_bench.demos.collect`).
-        budgets: per-env budget overrides (default :data:`~basis_bench.agents.DEFAULT_BUDGETS`).
+        budgets: per-env budget overrides (default: the env card's ``paper`` budgets).
         eval_episodes: evaluation-stream episodes for the policy returns (agent, expert, random).
         heldout_episodes: expert episodes of the evaluation stream whose transitions score the
             inferred reward (never seen by the agent).
@@ -148,7 +148,7 @@ class SweepSpec:
     profile: str | None = None
 
     def budgets_for(self, env_id: str) -> Budgets:
-        return self.budgets.get(env_id, DEFAULT_BUDGETS[env_id])
+        return self.budgets.get(env_id) or env_card(env_id).budgets_for("paper")
 
     def cells(self) -> list[Cell]:
         """Every cell, grouped so that cells sharing a pre-trained state are adjacent."""
@@ -225,9 +225,9 @@ class SweepSpec:
                 raise SweepError(f"the sweep has no {what}")
             if len(set(values)) != len(values):
                 raise SweepError(f"duplicated {what}: {list(values)}")
-        unknown = [e for e in self.envs if e not in ENV_IDS]
+        unknown = [e for e in self.envs if e not in env_ids()]
         if unknown:
-            raise SweepError(f"unknown env(s) {unknown}; valid: {', '.join(ENV_IDS)}")
+            raise SweepError(f"unknown env(s) {unknown}; valid: {', '.join(env_ids())}")
         for n in self.demos:
             if not _is_int(n) or n < 1:
                 raise SweepError(f"a demonstration count is a positive integer, got {n!r}")
@@ -247,7 +247,7 @@ class SweepSpec:
                 raise SweepError(f"{name} must be a positive integer, got {value!r}")
         for env_id in self.envs:
             check_budgets(env_id, self.budgets_for(env_id))
-        stray = sorted(set(self.budgets) - set(ENV_IDS))
+        stray = sorted(set(self.budgets) - set(env_ids()))
         if stray:
             raise SweepError(f"budgets given for unknown env(s) {stray}")
 

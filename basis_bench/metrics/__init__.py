@@ -17,7 +17,7 @@ Typical use, with ``expert`` and ``agent`` lists of evaluation-seed
                                     [e.total_return for e in agent])
     err = reward_error(inferred_rewards, evaluation_data.rewards)
     obs, acts, next_obs, _ = episode_transitions(expert + agent)
-    epic = epic_distance(fruit_true_reward("test"), inferred_reward_fn,
+    epic = epic_distance(true_reward_function("BasisFruit-v1", "test"), inferred_reward_fn,
                          coverage_states=next_obs, actions=4, gamma=0.99, seed=0)
 """
 
@@ -56,10 +56,7 @@ from basis_bench.metrics.reward import (
     sample_canonicalize,
 )
 from basis_bench.metrics.true_reward import (
-    FRUIT_PICKUP,
     episode_transitions,
-    fruit_reward_features,
-    fruit_true_reward,
     logged_next_state_reward,
     true_reward_function,
 )
@@ -72,7 +69,6 @@ from basis_bench.metrics.value import (
 
 __all__ = [
     "DEFAULT_RESAMPLES",
-    "FRUIT_PICKUP",
     "FRUIT_TERMS",
     "EpicEstimate",
     "Interval",
@@ -89,9 +85,7 @@ __all__ = [
     "feature_expectation_gap",
     "feature_expectations",
     "fruit_colour_shares",
-    "fruit_reward_features",
     "fruit_share_distance",
-    "fruit_true_reward",
     "interquartile_mean",
     "iqm_confidence_interval",
     "is_constant",

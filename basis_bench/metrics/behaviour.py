@@ -35,7 +35,7 @@ __all__ = [
 ]
 
 FRUIT_TERMS = ("red", "orange", "green")
-"""BasisFruit-v0's reward terms, in feature order (equal to ``envs.fruit.FRUIT_COLOURS``)."""
+"""BasisFruit-v1's reward terms, in feature order (equal to ``envs.fruit.FRUIT_COLOURS``)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,7 +114,7 @@ def _feature_blocks(episodes, name: str, *, pooled: bool) -> list[np.ndarray]:
 def fruit_colour_shares(episodes, terms: tuple[str, ...] = FRUIT_TERMS) -> Shares:
     """Share of each fruit colour among all fruits picked in ``episodes``.
 
-    ``counts[c] = sum over episodes and steps of reward_features[:, c]`` (BasisFruit-v0's
+    ``counts[c] = sum over episodes and steps of reward_features[:, c]`` (BasisFruit-v1's
     feature ``c`` is 1 on the step a fruit of colour ``c`` is picked), ``shares = counts /
     sum(counts)``, pooled over episodes (each fruit counts once, not each episode). All NaN if
     no fruit was picked.

@@ -5,9 +5,9 @@ for MSE and Pearson correlation. EPIC (:func:`~basis_bench.metrics.epic_distance
 rewards on transitions that never happened, ``(s', A, S')`` with ``A`` and ``S'`` drawn from a
 coverage distribution, so the true reward must be a *function*:
 
-* **BasisFruit-v0**: the reward features are a function of ``(s, a)`` read off the grid
-  observation, so :func:`fruit_true_reward` computes the true reward of any transition.
-* **BasisHighway-v0, BasisRoundabout-v0**: the features are computed from simulator state after
+* Envs whose card names a batched ``reward_features`` function (Fruit: the features are a
+  function of ``(s, a)`` read off the grid) get the true reward of any transition.
+* Other envs (the driving envs): the features are computed from simulator state after
   the step (lane index, speed, the vehicle ahead) and depend on ``s'`` only (see
   :mod:`basis_bench.envs.driving`). :func:`logged_next_state_reward` turns the features logged
   per transition into a reward of ``s'`` that is defined on **logged next states only**. EPIC's
@@ -23,106 +23,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from basis_bench.envs import env_card
 from basis_bench.metrics.reward import RewardFn
 
 __all__ = [
-    "FRUIT_PICKUP",
     "episode_transitions",
-    "fruit_reward_features",
-    "fruit_true_reward",
     "logged_next_state_reward",
     "true_reward_function",
 ]
-
-FRUIT_PICKUP = 3
-"""BasisFruit-v0's pick-up action."""
-
-_DIRECTION_STEPS = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]])
-"""``(dx, dy)`` of the agent's directions 0 right (+x), 1 down (+y), 2 left, 3 up."""
-
-
-def _fruit_encoding() -> tuple[int, int, np.ndarray]:
-    """(fruit type, agent type, colour index per reward term), from the env's own tables."""
-    from minigrid.core.constants import OBJECT_TO_IDX
-
-    from basis_bench.envs.fruit import FRUIT_COLOUR_INDEX, FRUIT_COLOURS
-
-    colours = np.array([FRUIT_COLOUR_INDEX[c] for c in FRUIT_COLOURS])
-    return OBJECT_TO_IDX["ball"], OBJECT_TO_IDX["agent"], colours
-
-
-def fruit_reward_features(obs, actions, next_obs=None) -> np.ndarray:
-    """BasisFruit-v0's reward features ``(red, orange, green)`` of a batch of transitions.
-
-    A fruit of colour ``c`` is picked, feature ``c`` = 1, iff ``action == 3`` (pick up) and the
-    cell in front of the agent in ``obs`` holds a fruit of colour ``c``. ``obs`` is the env's
-    compact grid, indexed ``[x, y, channel]``: channel 0 the object type (6 fruit, 10 agent),
-    channel 1 the colour (0 red, 6 orange, 1 green), channel 2 the agent's direction (0 right
-    ``+x``, 1 down ``+y``, 2 left, 3 up). ``next_obs`` is not needed and is ignored. These are
-    the features the env reports in ``info["reward_features"]`` (tested on rollouts).
-
-    Arguments:
-        obs: ``(B, 8, 8, 3)`` grid observations (the ``"observation"`` entry under
-            ``task_obs``; a dict observation is accepted and that entry used).
-        actions: ``(B,)`` actions.
-
-    Returns:
-        ``(B, 3)`` float64 features.
-
-    Raises:
-        ValueError: for a grid without exactly one agent, or an invalid direction.
-    """
-    if isinstance(obs, dict):
-        obs = obs["observation"]
-    grid = np.asarray(obs)
-    if grid.ndim != 4 or grid.shape[-1] != 3:
-        raise ValueError(
-            f"fruit observations must be a batch of (W, H, 3) grids, got shape {grid.shape}"
-        )
-    actions = np.asarray(actions).reshape(-1)
-    batch, width, height = grid.shape[:3]
-    if len(actions) != batch:
-        raise ValueError(f"{batch} observations but {len(actions)} actions")
-    fruit_type, agent_type, colour_index = _fruit_encoding()
-    is_agent = grid[..., 0] == agent_type
-    agents = is_agent.reshape(batch, -1).sum(axis=1)
-    if np.any(agents != 1):
-        bad = int(np.flatnonzero(agents != 1)[0])
-        raise ValueError(f"observation {bad} holds {agents[bad]} agents; expected exactly one")
-    x, y = np.divmod(is_agent.reshape(batch, -1).argmax(axis=1), height)
-    rows = np.arange(batch)
-    direction = grid[rows, x, y, 2].astype(np.int64)
-    if np.any((direction < 0) | (direction > 3)):
-        raise ValueError("an agent's direction (channel 2) is outside 0-3")
-    fx = x + _DIRECTION_STEPS[direction, 0]
-    fy = y + _DIRECTION_STEPS[direction, 1]
-    inside = (fx >= 0) & (fx < width) & (fy >= 0) & (fy < height)
-    fx, fy = np.clip(fx, 0, width - 1), np.clip(fy, 0, height - 1)
-    fruit_in_front = inside & (grid[rows, fx, fy, 0] == fruit_type)
-    picked = fruit_in_front & (actions == FRUIT_PICKUP)
-    colour = grid[rows, fx, fy, 1]
-    return (picked[:, None] & (colour[:, None] == colour_index[None, :])).astype(np.float64)
-
-
-def fruit_true_reward(task="test") -> RewardFn:
-    """The true reward ``weights . fruit_reward_features(obs, actions)`` of a BasisFruit-v0 task.
-
-    Arguments:
-        task: a task name (``"test"``, ``"train/0"``...), a Task or a mapping, as the env takes.
-
-    Returns:
-        ``reward_fn(obs, actions, next_obs) -> (B,)`` float64.
-    """
-    from basis_bench.envs.fruit import FRUIT_TASKS
-
-    weights = FRUIT_TASKS.task(task).weight_vector()
-
-    def reward_fn(obs, actions, next_obs=None) -> np.ndarray:
-        return fruit_reward_features(obs, actions) @ weights
-
-    reward_fn.__doc__ = f"True BasisFruit-v0 reward with weights {weights.tolist()}."
-    return reward_fn
-
 
 def _weights(weights) -> np.ndarray:
     if hasattr(weights, "weight_vector"):
@@ -206,20 +114,25 @@ def episode_transitions(episodes: Sequence) -> tuple[np.ndarray, ...]:
 def true_reward_function(env_id: str, task, *, logged: tuple | None = None) -> RewardFn:
     """The true reward function of ``env_id``'s ``task`` for EPIC.
 
-    BasisFruit-v0: :func:`fruit_true_reward`. The driving envs: :func:`logged_next_state_reward`
-    over ``logged = (next_observations, reward_features)``, which is then required.
+    Where the env card names a batched ``reward_features`` function of transitions, the reward
+    is ``weights . features(obs, actions, next_obs)`` on any transition. Otherwise the features
+    depend on simulator state: :func:`logged_next_state_reward` over ``logged =
+    (next_observations, reward_features)``, which is then required.
     """
-    from basis_bench.envs import ENV_IDS, task_space
+    card = env_card(env_id)
+    weights = card.task_space.task(task).weight_vector()
+    features = card.reward_features_function()
+    if features is not None:
 
-    if env_id not in ENV_IDS:
-        raise ValueError(f"unknown environment {env_id!r}; valid: {', '.join(ENV_IDS)}")
-    if env_id == "BasisFruit-v0":
-        return fruit_true_reward(task)
+        def reward_fn(obs, actions, next_obs=None) -> np.ndarray:
+            return features(obs, actions, next_obs) @ weights
+
+        reward_fn.__doc__ = f"True {env_id} reward with weights {weights.tolist()}."
+        return reward_fn
     if logged is None:
         raise ValueError(
             f"the true reward of {env_id} is computed inside the simulator, not from "
             "observations; pass logged=(next_observations, reward_features) from rollouts"
         )
     next_observations, reward_features = logged
-    weights = task_space(env_id).task(task).weight_vector()
     return logged_next_state_reward(next_observations, reward_features, weights)

@@ -49,12 +49,7 @@ class BCConfig(AgentConfig):
     max_grad_norm: float = BasisConfig.max_grad_norm  # BASIS
     act_greedy: bool = BasisConfig.act_greedy  # BASIS's: False samples softmax(logits)
 
-    ENV_DEFAULTS: ClassVar[dict] = {
-        # The driving envs use BASIS's IRL defaults too (BASIS changes only pre-training there).
-        "BasisFruit-v0": {},
-        "BasisHighway-v0": {},
-        "BasisRoundabout-v0": {},
-    }
+    DEFAULTS_KEY: ClassVar[str] = "bc"  # per-env defaults: the env cards' agent_defaults
 
 
 class BCAgent(Agent):

@@ -85,13 +85,7 @@ class IQLearnConfig(AgentConfig):
     random_steps: int = 1_024  # ours: uniform actions first, 4 Fruit episodes
     act_greedy: bool = BasisConfig.act_greedy  # BASIS's: False samples softmax(Q/alpha)
 
-    ENV_DEFAULTS: ClassVar[dict] = {
-        "BasisFruit-v0": {},
-        # Driving: BASIS's discount 0.9, 2 envs as BASIS's driving pre-training, and about 4
-        # episodes (20-30 steps each) of uniform actions.
-        "BasisHighway-v0": dict(gamma=0.9, num_envs=2, random_steps=100),
-        "BasisRoundabout-v0": dict(gamma=0.9, num_envs=2, random_steps=100),
-    }
+    DEFAULTS_KEY: ClassVar[str] = "iq-learn"  # per-env defaults: the env cards' agent_defaults
 
     def __post_init__(self) -> None:
         if not 0 <= self.gamma < 1:

@@ -66,11 +66,7 @@ class IQLConfig(AgentConfig):
     max_grad_norm: float = BasisConfig.max_grad_norm  # BASIS, per network
     act_greedy: bool = BasisConfig.act_greedy  # BASIS's: False samples softmax(Q)
 
-    ENV_DEFAULTS: ClassVar[dict] = {
-        "BasisFruit-v0": {},
-        "BasisHighway-v0": dict(gamma=0.9),  # BASIS's driving discount
-        "BasisRoundabout-v0": dict(gamma=0.9),
-    }
+    DEFAULTS_KEY: ClassVar[str] = "iql"  # per-env defaults: the env cards' agent_defaults
 
     def __post_init__(self) -> None:
         if not 0 <= self.gamma < 1:

@@ -96,12 +96,7 @@ class MTIRLConfig(AgentConfig):
     irl_target_tau: float = BasisConfig.irl_target_tau  # also pre-training's target
     act_greedy: bool = BasisConfig.act_greedy
 
-    ENV_DEFAULTS: ClassVar[dict] = {
-        "BasisFruit-v0": {},
-        # BASIS's driving discount and pre-training batch.
-        "BasisHighway-v0": dict(gamma=0.9, pretrain_batch_size=128),
-        "BasisRoundabout-v0": dict(gamma=0.9, pretrain_batch_size=128),
-    }
+    DEFAULTS_KEY: ClassVar[str] = "mt-irl"  # per-env defaults: the env cards' agent_defaults
 
     SHARED_WITH_PRETRAINING: ClassVar[tuple[str, ...]] = (
         "irl_bc_temperature",

@@ -17,6 +17,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 
+from basis_bench.envs import env_card
 from basis_bench.agents.protocol import DemonstrationSource
 from basis_bench.demos import (
     DatasetError,
@@ -99,7 +100,7 @@ def expert_demonstration_source(
             seed=collection_seed,
             kind="demo",
             progress=progress,
-            workers=1 if env_id == "BasisFruit-v0" else max(1, min(2, os.cpu_count() or 1)),
+            workers=env_card(env_id).workers(os.cpu_count()),
         )
         try:
             write_dataset(

@@ -1,0 +1,88 @@
+"""The cards of basis-bench's own environments: one block per env (see :mod:`.card`).
+
+Adding an environment: write its module (a gymnasium env with a ``task_space``), its expert, and
+a card here (or in your own package), then ``register_env(card)``.
+"""
+
+from __future__ import annotations
+
+from basis_bench.budgets import Budgets
+from basis_bench.envs.card import EnvCard, ExpertCard, NetworkCard
+
+# Settings that every driving agent shares: the experts' discount over 20-30 step episodes and,
+# since the simulator rather than the network is the cost there, 2 parallel envs with one
+# update per 2 env steps, a smaller buffer and batch.
+_DRIVING_AGENTS = {
+    "basis": dict(
+        gamma=0.9,
+        num_envs=2,
+        env_steps_per_update=2,
+        learning_starts=1_000,
+        buffer_size=50_000,
+        batch_size=128,
+    ),
+    "iq-learn": dict(gamma=0.9, num_envs=2, random_steps=100),
+    "iql": dict(gamma=0.9),
+    "mt-irl": dict(gamma=0.9, pretrain_batch_size=128),
+}
+
+_DRIVING_BUDGETS = {
+    "smoke": Budgets(pretrain_env_steps=120, irl_gradient_steps=5),
+    "paper": Budgets(pretrain_env_steps=40_000, irl_gradient_steps=2_000),
+}
+
+_DRIVING_EXPERT_SETTINGS = {"lookahead": 5, "danger_lookahead": 5}
+
+FRUIT = EnvCard(
+    env_id="BasisFruit-v1",
+    entry_point="basis_bench.envs.fruit:BasisFruitEnv",
+    vector_entry_point="basis_bench.envs.fruit_vector:FruitVectorEnv",
+    expert=ExpertCard(entry_point="basis_bench.experts.fruit_planner:PLANNER", temperature=0.01),
+    budgets={
+        "smoke": Budgets(pretrain_env_steps=512, irl_gradient_steps=5),
+        "quick": Budgets(pretrain_env_steps=8_000, irl_gradient_steps=200),
+        "paper": Budgets(pretrain_env_steps=100_000, irl_gradient_steps=1_000),
+    },
+    network=NetworkCard(trunk="grid", head_hidden=64, head_activation="tanh"),
+    reward_features="basis_bench.envs.fruit:batch_reward_features",
+    behaviour="fruit_colour_shares",
+    collection_workers=1,
+)
+
+HIGHWAY = EnvCard(
+    env_id="BasisHighway-v0",
+    entry_point="basis_bench.envs.highway:BasisHighwayEnv",
+    expert=ExpertCard(
+        entry_point="basis_bench.experts.dqn:DRIVING_EXPERT",
+        temperature=0.05,
+        settings=_DRIVING_EXPERT_SETTINGS,
+        training={"total_steps": 100_000, "test_task_share": 0.5},
+    ),
+    budgets=_DRIVING_BUDGETS,
+    network=NetworkCard(trunk="kinematics", head_hidden=256, head_activation="relu"),
+    agent_defaults=_DRIVING_AGENTS,
+    behaviour="lane_occupancy",
+)
+
+ROUNDABOUT = EnvCard(
+    env_id="BasisRoundabout-v0",
+    entry_point="basis_bench.envs.roundabout:BasisRoundaboutEnv",
+    expert=ExpertCard(
+        entry_point="basis_bench.experts.dqn:DRIVING_EXPERT",
+        temperature=0.05,
+        settings=_DRIVING_EXPERT_SETTINGS,
+        # Yielding at the entry depends on where the others are relative to the ego, which a
+        # small MLP learns slowly from the roundabout's absolute coordinates.
+        training={"total_steps": 150_000, "ego_relative": True, "test_task_share": 0.5},
+    ),
+    budgets=_DRIVING_BUDGETS,
+    network=NetworkCard(trunk="kinematics", head_hidden=256, head_activation="relu"),
+    agent_defaults=_DRIVING_AGENTS,
+    behaviour="lane_occupancy",
+)
+
+BUILT_IN = (FRUIT, HIGHWAY, ROUNDABOUT)
+"""basis-bench's environments, in the order of every table."""
+
+RETIRED = {"BasisFruit-v0": "BasisFruit-v1"}
+"""Ids whose behaviour changed, and their successors (see each env's Version History)."""
