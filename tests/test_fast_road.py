@@ -21,6 +21,11 @@ import gymnasium as gym
 import highway_env  # noqa: F401  (registers the highway-env ids)
 import numpy as np
 import pytest
+from fast_road_support import (
+    FastConnectedLaneRoundaboutEnv,
+    FastHighwayEnvFast,
+    measure_highway_speedup,
+)
 from highway_env.envs.common.observation import KinematicObservation
 from highway_env.road.lane import CircularLane, StraightLane
 from highway_env.road.road import Road, RoadNetwork
@@ -29,18 +34,16 @@ from highway_env.vehicle.controller import ControlledVehicle
 from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Landmark, Obstacle
 
-from basis_bench.envs import fast_road
 from basis_bench.envs.fast_road import (
-    FastConnectedLaneRoundaboutEnv,
-    FastHighwayEnvFast,
     FastKinematicObservation,
     FastRoad,
     FastRoadNetwork,
-    _clip,
-    _Frame,
-    measure_highway_speedup,
+    stock_digest,
     use_fast_road,
 )
+from basis_bench.envs.fast_road.frame import _Frame
+from basis_bench.envs.fast_road.geometry import _clip
+from basis_bench.envs.fast_road.stock_classes import _info
 
 # The configs basis-bench uses: highway-fast's (20 vehicles, 3 lanes, 5 Hz, 1 Hz decisions),
 # shortened, also at 15 Hz; roundabout-v1's defaults (15 Hz, 11 s), also at 5 Hz.
@@ -298,16 +301,16 @@ def test_measure_highway_speedup_runs():
 
 def test_fast_paths_are_the_ones_tested():
     """The equality tests above exercise the fast code, not the stock fallbacks."""
-    assert fast_road._VERIFIED, "highway-env's code differs from the one fast_road reproduces"
+    assert stock_digest._VERIFIED, "highway-env's code differs from the one fast_road reproduces"
     env = FastHighwayEnvFast(config=HIGHWAY_5HZ)
-    kinds = {fast_road._info(v).act for v in env.road.vehicles}
+    kinds = {_info(v).act for v in env.road.vehicles}
     assert kinds == {"controlled", "idm"}
-    assert all(fast_road._info(v).step for v in env.road.vehicles)
+    assert all(_info(v).step for v in env.road.vehicles)
     assert type(env.observation_type) is FastKinematicObservation
     env.close()
 
 
 def test_unverified_highway_env_falls_back_to_stock(monkeypatch):
-    monkeypatch.setattr(fast_road, "_VERIFIED", False)
+    monkeypatch.setattr(stock_digest, "_VERIFIED", False)
     results = _episodes("highway-fast-v0", FastHighwayEnvFast, HIGHWAY_5HZ, (0,), 4)
     assert results[0]["steps"] == 4
