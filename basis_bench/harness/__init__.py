@@ -5,7 +5,8 @@
 * :mod:`.data`: demonstration datasets, expert/random references, held-out transitions;
 * :mod:`.evaluate`: one cell (pre-train or load, fit, evaluate) -> one record;
 * :mod:`.records`: the record schema, atomic JSON writes, reads that load data only;
-* :mod:`.sweep`: :func:`run_sweep` (resume, failures, progress, local pool or Ray);
+* :mod:`.sweep`: :func:`run_sweep` (resume, failures, progress);
+* :mod:`.backends`: how a sweep's groups of cells run: here, in a local process pool, on Ray;
 * :mod:`.leaderboard`: tables, README, CSV and plots from a results folder;
 * :mod:`.validate`: checks of a submitted results folder;
 * :mod:`.cli`: ``basis-bench run | leaderboard | validate``.

@@ -3,46 +3,27 @@
 :func:`run_sweep` does, in order,
 
 1. **checks** (nothing has run yet): the spec (envs, demonstration counts, seeds, budgets), every
-   agent resolves and implements the protocol, every env's expert loads, and a folder that
-   already holds a sweep holds *this* sweep (its ``manifest.json``);
+   agent resolves and implements the protocol, every env's expert loads, the backend can run (see
+   :func:`~basis_bench.harness.backends.check_backend`), and a folder that already holds a sweep
+   holds *this* sweep (its ``manifest.json``);
 2. writes the **manifest** (spec and cell ids) and sorts the cells: a cell whose record reads,
    follows the schema, has status ``ok`` and the same settings is done; a missing, corrupted,
    invalid, stale or failed record is redone;
 3. **prepares** datasets and references (see :mod:`basis_bench.harness.data`) for the cells to do;
 4. **runs** them, grouped by (agent, env, task, seed) so one pre-training serves every
    demonstration count of the group (cached by :func:`~basis_bench.agents.pretrain_or_load`):
-   here (``workers=1``), in a spawned process pool, or on Ray (``backend="ray"``). Each cell's
-   record is written atomically as soon as it ends; a failing cell writes a ``failed`` record
-   with its traceback and the sweep goes on.
+   here (``workers=1``), in a spawned process pool, or on Ray (``backend="ray"``; see
+   :mod:`basis_bench.harness.backends`). Each cell's record is written atomically as soon as it
+   ends; a failing cell writes a ``failed`` record with its traceback and the sweep goes on.
 
 Killed at any point, a rerun of the same command redoes exactly the cells without a valid record.
-The pool's processes (workers and the queue that carries their progress) end with the process
-that started them, even when it is SIGKILLed, so none of them goes on computing for nobody.
-
-**Ray** (``pip install 'ray>=2.9'``, part of the ``dev`` and ``ray`` extras) runs the same groups
-as Ray tasks and gives the same records. Without an ``address`` (nor ``RAY_ADDRESS``) it starts a
-local instance with ``workers`` CPUs and no dashboard, and shuts it down at the end; with one
-(``HOST:PORT`` of a cluster's head, ``auto``, or ``ray://HOST:PORT``) it connects to that cluster,
-whose nodes must have basis-bench installed and see the results folder (a shared file system: the
-datasets prepared here are read there). An address where nothing listens is refused before any
-work. Ray's usage statistics are off unless ``RAY_USAGE_STATS_ENABLED`` says otherwise.
 """
 
 from __future__ import annotations
 
-import ctypes
-import multiprocessing
-import os
-import queue as queue_module
-import signal
-import socket
-import sys
-import threading
 import time
 from collections import defaultdict
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
-from multiprocessing.managers import SyncManager
 from pathlib import Path
 
 from rich.console import Console
@@ -56,6 +37,7 @@ from rich.progress import (
 )
 
 from basis_bench.harness.agents import resolve_agent
+from basis_bench.harness.backends import check_backend, init_worker, run_groups
 from basis_bench.harness.evaluate import Paths, run_cell
 from basis_bench.harness.records import (
     CELLS_DIR,
@@ -69,9 +51,7 @@ from basis_bench.harness.records import (
 )
 from basis_bench.harness.spec import Cell, SweepError, SweepSpec
 
-__all__ = ["BACKENDS", "SweepResult", "plan_sweep", "prepare", "run_sweep", "sweep_name"]
-
-BACKENDS = ("local", "ray")
+__all__ = ["SweepResult", "plan_sweep", "prepare", "run_sweep", "sweep_name"]
 
 
 @dataclass
@@ -178,52 +158,9 @@ def _clean_tmp(sweep_dir: Path) -> None:
         tmp.unlink(missing_ok=True)
 
 
-# ---------------------------------------------------------------------- workers
-_PR_SET_PDEATHSIG = 1  # linux/prctl.h
-
-
-def _end_with_parent(parent_pid: int) -> None:
-    """End this process (SIGKILL) as soon as ``parent_pid``, the process that started it, is gone.
-
-    On Linux the kernel sends the signal (``prctl(PR_SET_PDEATHSIG)``; strictly, when the parent's
-    thread that started this process ends: the pool lives in the thread that runs the sweep);
-    elsewhere a daemon thread polls the parent pid. A parent that died before this ran is caught
-    by the pid check."""
-    armed = False
-    if sys.platform.startswith("linux"):
-        try:
-            libc = ctypes.CDLL(None, use_errno=True)
-            armed = libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
-        except (OSError, AttributeError):
-            armed = False
-    if os.getppid() != parent_pid:
-        os._exit(1)
-    if not armed and os.name == "posix":
-
-        def watch() -> None:
-            while os.getppid() == parent_pid:
-                time.sleep(1.0)
-            os._exit(1)
-
-        threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
-
-
-def _init_pool_worker(parent_pid: int) -> None:
-    _end_with_parent(parent_pid)
-    _init_worker()
-
-
-def _init_worker() -> None:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
-    import torch
-
-    torch.set_num_threads(1)
-
-
 def run_group(cells: list[dict], spec_dict: dict, paths_dict: dict, events=None) -> list[dict]:
     """Run cells of one group in order, writing each record as it ends (a worker's job)."""
-    _init_worker()
+    init_worker()
     spec = SweepSpec.from_dict(spec_dict)
     paths = Paths(paths_dict["sweep_dir"], paths_dict["root"])
     records = []
@@ -305,29 +242,6 @@ class _Display:
             self.console.print(f"{mark} {cell_id}{seconds}")
 
 
-class _ListQueue:
-    """A queue for in-process runs: events go straight to the display."""
-
-    def __init__(self, display: _Display):
-        self.display = display
-
-    def put(self, item) -> None:
-        self.display.event(*item)
-
-
-def _drain(events, display: _Display, timeout: float) -> None:
-    try:
-        item = events.get(timeout=timeout)
-    except queue_module.Empty:
-        return
-    display.event(*item)
-    while True:
-        try:
-            display.event(*events.get_nowait())
-        except queue_module.Empty:
-            return
-
-
 def run_sweep(
     spec: SweepSpec,
     sweep_dir: str | Path,
@@ -343,20 +257,7 @@ def run_sweep(
     docstring). Raises :class:`SweepError` (or an ``AgentError``) before any work."""
     console = console or Console()
     start = time.perf_counter()
-    if backend not in BACKENDS:
-        raise SweepError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
-    if not isinstance(workers, int) or workers < 1:
-        raise SweepError(f"workers must be a positive integer, got {workers!r}")
-    if backend == "ray":
-        try:
-            import ray  # noqa: F401
-        except ImportError as error:
-            raise SweepError(
-                f"the ray backend needs Ray: pip install 'ray>=2.9' ({error})"
-            ) from error
-        address = address or os.environ.get("RAY_ADDRESS") or None
-        if address:
-            _check_ray_address(address)
+    address = check_backend(backend, workers, address)
     sweep_dir = Path(sweep_dir)
     paths = Paths(sweep_dir, root)
     to_do, done = plan_sweep(spec, sweep_dir)
@@ -377,137 +278,19 @@ def run_sweep(
     groups = _groups(cells)
     spec_dict = spec.to_dict()
     with _Display(console, result.total, len(done), progress) as display:
-        if backend == "ray":
-            records = _run_ray(groups, spec_dict, paths, workers, address, display)
-        elif workers == 1:
-            records = []
-            for group in groups:
-                records += run_group(
-                    [c.to_dict() for c in group], spec_dict, paths.to_dict(), _ListQueue(display)
-                )
-        else:
-            records = _run_pool(groups, spec_dict, paths, workers, display)
+        records = run_groups(
+            backend,
+            run_group,
+            groups,
+            spec_dict,
+            paths,
+            workers=workers,
+            address=address,
+            on_event=display.event,
+        )
     for record in records:
         result.ran += 1
         if record["status"] != "ok":
             result.failed.append(record["cell_id"])
     result.wall_s = time.perf_counter() - start
     return result
-
-
-def _run_pool(groups, spec_dict, paths: Paths, workers: int, display: _Display) -> list[dict]:
-    context = multiprocessing.get_context("spawn")  # fork is unsafe with torch's threads
-    driver = os.getpid()
-    # The queue's server and the workers end with this process (see _end_with_parent).
-    manager = SyncManager(ctx=context)
-    manager.start(_end_with_parent, (driver,))
-    events = manager.Queue()
-    records: list[dict] = []
-    try:
-        with ProcessPoolExecutor(
-            workers, mp_context=context, initializer=_init_pool_worker, initargs=(driver,)
-        ) as pool:
-            pending = {
-                pool.submit(run_group, [c.to_dict() for c in g], spec_dict, paths.to_dict(), events)
-                for g in groups
-            }
-            while pending:
-                finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-                _drain(events, display, 0.05)
-                for future in finished:
-                    records += future.result()
-            _drain(events, display, 0.05)
-    finally:
-        manager.shutdown()
-    return records
-
-
-# ---------------------------------------------------------------------- ray
-def _check_ray_address(address: str, timeout: float = 5.0) -> None:
-    """Refuse (``SweepError``) a cluster address where nothing listens: Ray itself retries such
-    an address for minutes. ``auto`` and ``local`` are Ray's to resolve."""
-    if address in ("auto", "local"):
-        return
-    target = address.removeprefix("ray://")
-    host, colon, port = target.rpartition(":")
-    host = host.strip("[]")
-    if not colon or not host or not port.isdigit():
-        raise SweepError(
-            f"--address {address!r}: expected HOST:PORT of the cluster's head (e.g. "
-            "127.0.0.1:6379), ray://HOST:PORT or auto"
-        )
-    try:
-        with socket.create_connection((host, int(port)), timeout=timeout):
-            pass
-    except OSError as error:
-        raise SweepError(
-            f"cannot reach a Ray cluster at {address} ({error}); start one with "
-            "`ray start --head` or give its head's address"
-        ) from error
-
-
-def _connect_ray(address: str | None, workers: int) -> bool:
-    """Connect to ``address``, or start a local instance with ``workers`` CPUs; True when this
-    started (and so must shut down) Ray."""
-    import ray
-
-    if ray.is_initialized():
-        return False
-    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-    try:
-        if address:
-            ray.init(address=address, log_to_driver=False)
-        else:
-            ray.init(
-                address="local", num_cpus=workers, include_dashboard=False, log_to_driver=False
-            )
-    except Exception as error:  # Ray raises ConnectionError, RuntimeError, ValueError...
-        where = f"the Ray cluster at {address}" if address else "a local Ray instance"
-        raise SweepError(f"cannot start or join {where}: {error}") from error
-    return True
-
-
-def _drain_ray(events, display: _Display) -> None:
-    """Show the events waiting in a Ray queue (one batch: ``get(timeout=0)`` would miss them)."""
-    waiting = events.qsize()
-    if waiting:
-        for item in events.get_nowait_batch(waiting):
-            display.event(*item)
-
-
-def _run_ray(groups, spec_dict, paths: Paths, workers: int, address, display) -> list[dict]:
-    """The same jobs as the pool, as Ray tasks. Progress comes back through a Ray queue; the
-    driver also writes every record it gets back (workers on other nodes may not see the
-    sweep's folder). Pending tasks are cancelled if the driver stops early."""
-    import ray
-    from ray.util.queue import Queue
-
-    started = _connect_ray(address, workers)
-    events = None
-    pending: list = []
-    try:
-        events = Queue(actor_options={"num_cpus": 0})
-        remote = ray.remote(num_cpus=1)(run_group)
-        pending = [
-            remote.remote([c.to_dict() for c in g], spec_dict, paths.to_dict(), events)
-            for g in groups
-        ]
-        records: list[dict] = []
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1, timeout=0.2)
-            _drain_ray(events, display)
-            for ref in ready:
-                for record in ray.get(ref):
-                    cell = Cell.from_dict(record["cell"])
-                    atomic_write_json(record_path(paths.sweep_dir, cell), record)
-                    records.append(record)
-        _drain_ray(events, display)
-        return records
-    finally:
-        if started:
-            ray.shutdown()
-        else:
-            for ref in pending:
-                ray.cancel(ref, force=True)
-            if events is not None:
-                events.shutdown()
