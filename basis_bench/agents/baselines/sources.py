@@ -46,7 +46,7 @@ def _default_expert(env_id: str, task: str):
     from basis_bench.experts import expert_description, load_expert
 
     expert = load_expert(env_id, task)
-    return expert, expert_description(env_id, expert)
+    return expert, expert_description(env_id, expert.temperature)
 
 
 def expert_demonstration_source(
