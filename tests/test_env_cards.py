@@ -58,3 +58,20 @@ def test_the_smoke_profile_runs_every_agent_on_a_card_registered_env(toy, tmp_pa
     failed = [(r["cell_id"], r["error"]) for r in records if r["status"] != "ok"]
     assert not failed, failed
     assert all(r["budgets"]["pretrain_env_steps"] == 96 for r in records)
+
+
+def test_installed_packages_add_cards_through_entry_points(monkeypatch):
+    import importlib.metadata
+
+    import basis_bench.envs as envs
+
+    point = importlib.metadata.EntryPoint("toy", "toy_env:CARD", envs.ENTRY_POINT_GROUP)
+    monkeypatch.setattr(
+        importlib.metadata, "entry_points", lambda group: [point] if group == point.group else []
+    )
+    envs.register_envs()
+    assert toy_env.TOY_ID in envs.env_ids()
+    bad = importlib.metadata.EntryPoint("bad", "toy_env:TOY_TASKS", envs.ENTRY_POINT_GROUP)
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group: [bad])
+    with pytest.raises(TypeError, match="not an EnvCard"):
+        envs.register_envs()
