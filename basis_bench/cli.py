@@ -20,7 +20,7 @@ from rich.table import Table
 
 from basis_bench.arguments import positive_float
 from basis_bench.demos.cli import add_demos_commands
-from basis_bench.envs import ENV_IDS, task_space
+from basis_bench.envs import env_ids, task_space
 from basis_bench.experts.cli import add_experts_commands
 from basis_bench.harness.cli import add_harness_commands
 from basis_bench.tasks import TaskSpace
@@ -33,7 +33,7 @@ def cmd_envs(args: argparse.Namespace, console: Console) -> int:
     overview.add_column("id", no_wrap=True)
     for column in ("reward terms", "task parameters", "pre-training tasks", "test tasks"):
         overview.add_column(column)
-    for env_id in ENV_IDS:
+    for env_id in env_ids():
         space = task_space(env_id)
         overview.add_row(
             env_id,
@@ -43,7 +43,7 @@ def cmd_envs(args: argparse.Namespace, console: Console) -> int:
             ", ".join(t.name for t in space.test),
         )
     console.print(overview)
-    for env_id in ENV_IDS:
+    for env_id in env_ids():
         console.print(_suite_table(env_id, task_space(env_id)))
     return 0
 

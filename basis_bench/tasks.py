@@ -79,9 +79,10 @@ class TaskSpace:
         env_id: the registered id, used in error messages.
         terms: reward-term names; feature vectors and weight vectors follow this order.
         params: the task parameters.
-        train: the pre-training suite, as ``(weights, params)`` pairs of mappings; named
+        train_specs: the pre-training suite, as ``(weights, params)`` pairs of mappings; named
             ``train/0``, ``train/1``, ... in this order.
-        test: the test task(s), same form; named ``test`` (one) or ``test/0``, ``test/1``, ...
+        test_specs: the test task(s), same form; named ``test`` (one) or ``test/0``,
+            ``test/1``, ...
     """
 
     env_id: str

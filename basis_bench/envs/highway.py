@@ -52,7 +52,7 @@ class BasisHighwayEnv(DrivingTaskMixin, HighwayEnvFast):
     decisions, 30 s episodes) with basis-bench's multi-task reward and fixed-horizon crash rule
     (see :mod:`basis_bench.envs.driving`).
 
-    **Observation**: highway-env's Kinematics, ``Box(-inf, inf, (5, 5), float32)``: rows the ego
+    **Observation**: highway-env's Kinematics, ``Box(-1, 1, (5, 5), float32)``: rows the ego
     vehicle then the 4 nearest others, columns ``presence, x, y, vx, vy``; the ego row absolute,
     the others relative to it, normalised (x by 200 m, y by 12 m (3 lanes of 4 m), vx and vy by
     80 m/s) and clipped to [-1, 1]. All zeros once crashed. With ``task_obs`` set:

@@ -52,7 +52,7 @@ class BasisRoundaboutEnv(DrivingTaskMixin, ConnectedLaneRoundaboutEnv):
     highway-fast; 15 Hz is 2.4x slower), 20 s episodes so the ego drives through the ring to its
     north exit rather than only up to it, target speeds 0, 2, ..., 16 m/s.
 
-    **Observation**: highway-env's Kinematics with absolute coordinates, ``Box(-inf, inf, (5, 5),
+    **Observation**: highway-env's Kinematics with absolute coordinates, ``Box(-1, 1, (5, 5),
     float32)``: rows the ego then the 4 nearest others, columns ``presence, x, y, vx, vy``,
     normalised (x, y by 100 m, vx, vy by 20 m/s) and clipped to [-1, 1]. All zeros once crashed.
     With ``task_obs`` set: ``Dict(observation=<that box>, task=Box(float32))``, a one-hot over
