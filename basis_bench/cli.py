@@ -3,6 +3,7 @@
 basis-bench envs                    # the environments, reward terms and task suites
 basis-bench perf [--json]           # steps/s of the fast paths against their references
 basis-bench experts                 # expert vs random vs pre-training experts; experts train
+basis-bench experts --weights W,... # the same for the expert of another task weighting
 basis-bench demos make|list|show    # demonstration datasets
 basis-bench run --profile quick     # a resumable sweep: agents x envs x demos x seeds
 basis-bench leaderboard | validate  # tables and plots from results; check a submission

@@ -58,3 +58,67 @@ def test_perf_all_comparisons_tiny(capsys):
     assert names[0].startswith("BasisFruit-v1 batched")
     assert any("async" in n for n in names)
     assert all(r["ratio"] > 0 for r in report["results"])
+
+
+def test_perf_compares_every_built_in_env_and_only_registered_ones():
+    from basis_bench import perf
+    from basis_bench.envs import ENV_IDS, env_ids
+
+    assert set(perf.COMPARED_AGAINST) == set(ENV_IDS)
+    assert set(perf.COMPARED_AGAINST) <= set(env_ids())
+    # the driving envs have a stock simulator to time the fast road and the wrapper against
+    stocked = [e for e, row in perf.COMPARED_AGAINST.items() if row.stock is not None]
+    assert [e for e, row in perf.COMPARED_AGAINST.items() if row.fast_road_steps] == stocked
+
+
+def _run_spec(*argv):
+    from basis_bench.cli import build_parser
+    from basis_bench.harness.cli import build_spec
+
+    return build_spec(build_parser().parse_args(["run", *argv]))
+
+
+def test_fruit_5seed_profiles():
+    """The 5-seed Fruit measurement: every agent offline in one sweep, IQ-Learn online in the
+    other, on the paper's budgets (plus IQ-Learn's reward-free env steps)."""
+    from basis_bench.agents.basis import BasisConfig
+    from basis_bench.envs import env_card
+    from basis_bench.harness.profiles import PAPER_AGENTS
+
+    paper = env_card("BasisFruit-v1").budgets_for("paper")
+    spec, skipped, _, show = _run_spec("--profile", "fruit-5seed")
+    assert spec.agents == PAPER_AGENTS and not skipped and show
+    assert spec.envs == ("BasisFruit-v1",) and spec.demos == (10_000,)
+    assert spec.seeds == (0, 1, 2, 3, 4)
+    assert (spec.eval_episodes, spec.heldout_episodes) == (20, 10)
+    assert spec.budgets["BasisFruit-v1"] == paper and paper.irl_env_steps == 0
+    assert spec.agent_configs == {"iq-learn": {"online": False}}
+
+    online, _, _, _ = _run_spec("--profile", "fruit-5seed-online")
+    assert online.agents == ("iq-learn",) and online.agent_configs == {"iq-learn": {"online": True}}
+    assert (online.demos, online.seeds) == (spec.demos, spec.seeds)
+    budgets = online.budgets["BasisFruit-v1"]
+    assert budgets.pretrain_env_steps == paper.pretrain_env_steps
+    assert budgets.irl_gradient_steps == paper.irl_gradient_steps
+    assert budgets.irl_env_steps == paper.irl_gradient_steps * BasisConfig.env_steps_per_update
+
+
+def test_fruit_5seed_online_runs_iq_learn_online(tmp_path, capsys):
+    argv = ["run", "--profile", "fruit-5seed-online", "--seeds", "1", "--demos", "30"]
+    argv += ["--irl-steps", "2", "--eval-episodes", "1", "--heldout-episodes", "1", "--no-epic"]
+    assert main([*argv, "--results", str(tmp_path), "--quiet", "--no-leaderboard"]) == 0
+    (path,) = tmp_path.glob("*/cells/BasisFruit-v1/*.json")
+    record = json.loads(path.read_text())
+    assert record["status"] == "ok" and record["agent"]["config"]["online"] is True
+    assert record["budgets_used"]["irl_env_steps"] == record["budgets"]["irl_env_steps"] > 0
+
+
+def test_run_help_lists_every_profile(capsys, monkeypatch):
+    from basis_bench.harness.profiles import PROFILES
+
+    monkeypatch.setenv("COLUMNS", "400")  # argparse wraps help text, hyphenated names included
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    out = capsys.readouterr().out
+    for name in PROFILES:
+        assert name in out

@@ -187,6 +187,41 @@ def test_experts_report_command(capsys, tmp_path):
     assert low <= report["expert_minus_best_pretraining_expert"]["mean"] <= high
 
 
+def test_experts_weights_scores_a_weighting_against_the_single_colour_experts(capsys):
+    from basis_bench.envs.fruit import PAPER_TEST_WEIGHTS
+    from basis_bench.experts.report import expert_report
+
+    paper = ",".join(f"{w:g}" for w in PAPER_TEST_WEIGHTS.values())
+    test = basis_bench.task_space("BasisFruit-v1").test[0]
+    suite = ",".join(f"{w:g}" for w in test.weights.values())
+    args = ["experts", "--envs", "BasisFruit-v1", "--episodes", "2", "--workers", "1", "--json"]
+    assert main([*args, "--weights", paper, "--weights", suite]) == 0
+    first, second = json.loads(capsys.readouterr().out)
+    assert first["task"]["weights"] == PAPER_TEST_WEIGHTS
+    names = [row["policy"] for row in first["rows"]]
+    assert names[1:] == ["random", "expert train/0", "expert train/1", "expert train/2"]
+    assert first["best_pretraining_expert"]["policy"].startswith("expert train/")
+    assert sum(first["feature_shares"].values()) == pytest.approx(1.0)
+    assert set(first["features_per_episode"]) == {"red", "orange", "green"}
+    # The suite's test weights: the same returns as the test task's own report.
+    report = expert_report("BasisFruit-v1", episodes=2)
+    by_name = {row["policy"]: row["returns"] for row in report["rows"]}
+    assert second["expert"]["returns"] == report["expert"]["returns"]
+    for row in second["rows"][1:]:
+        assert row["returns"] == by_name[row["policy"]]
+
+
+def test_experts_weights_refusals(capsys):
+    base = ["experts", "--episodes", "1", "--workers", "1"]
+    assert main([*base, "--weights", "0.8,0.2,0"]) == 2  # every env: the weights fit none
+    assert "exactly one env" in capsys.readouterr().out
+    assert main([*base, "--envs", "BasisFruit-v1", "--weights", "0.8,0.2"]) == 2
+    assert "red, orange, green" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main([*base, "--envs", "BasisFruit-v1", "--weights", "0.8,red"])
+    assert "comma-separated numbers" in capsys.readouterr().err
+
+
 def test_experts_report_rows_are_cached_and_resumed(tmp_path, monkeypatch):
     from basis_bench.experts import report as report_module
 

@@ -42,6 +42,11 @@ FRUIT = EnvCard(
         "smoke": Budgets(pretrain_env_steps=512, irl_gradient_steps=5),
         "quick": Budgets(pretrain_env_steps=8_000, irl_gradient_steps=200),
         "paper": Budgets(pretrain_env_steps=100_000, irl_gradient_steps=1_000),
+        # The paper's, plus IQ-Learn online's reward-free env steps: BASIS's 16 env steps per
+        # update over the 1000 IRL updates.
+        "fruit-5seed-online": Budgets(
+            pretrain_env_steps=100_000, irl_env_steps=16_000, irl_gradient_steps=1_000
+        ),
     },
     network=NetworkCard(trunk="grid", head_hidden=64, head_activation="tanh"),
     reward_features="basis_bench.envs.fruit:batch_reward_features",

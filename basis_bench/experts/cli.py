@@ -2,7 +2,12 @@
 
 basis-bench experts [--envs ID,...] [--episodes 20] [--seed 0] [--workers N] [--json]
                     [--cache DIR | --no-cache]
+basis-bench experts --envs BasisFruit-v1 --weights 0.8,0.2,0 [--weights 0.65,0.35,0] ...
 basis-bench experts train --env BasisHighway-v0 [--steps N] [--seed 0] [--run-dir DIR]
+
+The first prints each env's test-task report (:func:`~basis_bench.experts.report.expert_report`).
+With ``--weights``, it asks the question that chose Fruit's test task instead: does the expert of
+that weighting do anything the pre-training experts do not? (:func:`weighting_report`)
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from rich.table import Table
 
 from basis_bench.arguments import positive_int
 from basis_bench.envs import ENV_IDS, env_card, env_ids
+
 
 def trained_expert_envs() -> tuple[str, ...]:
     """The envs whose expert is trained (``basis-bench experts train``): their cards say how."""
@@ -41,6 +47,17 @@ def add_experts_commands(commands: argparse._SubParsersAction) -> None:
         help="rollout processes (default: one per core; the same returns with any number)",
     )
     experts.add_argument("--json", action="store_true", help="print the report as JSON")
+    experts.add_argument(
+        "--weights",
+        type=_weights,
+        action="append",
+        default=None,
+        metavar="W1,W2,...",
+        help="instead of the test task's report: score the expert of this weighting (one weight "
+        "per reward term, in the env's order; the test task's parameters) against a random "
+        "policy and the pre-training experts, on that weighting's reward (repeatable; needs "
+        "--envs with one env; these rows are not cached)",
+    )
     cache = experts.add_mutually_exclusive_group()
     cache.add_argument(
         "--cache",
@@ -67,6 +84,8 @@ def add_experts_commands(commands: argparse._SubParsersAction) -> None:
 def cmd_experts(args: argparse.Namespace, console: Console) -> int:
     from basis_bench.experts.report import DEFAULT_CACHE, expert_report
 
+    if args.weights:
+        return cmd_weightings(args, console)
     cache_dir = None if args.no_cache else (args.cache or DEFAULT_CACHE)
     reports = []
     for env_id in args.envs:
@@ -89,6 +108,133 @@ def cmd_experts(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
+def cmd_weightings(args: argparse.Namespace, console: Console) -> int:
+    """``basis-bench experts --weights ...``: one :func:`weighting_report` per weighting."""
+    from rich.markup import escape
+
+    if len(args.envs) != 1:
+        console.print(
+            "[red]error:[/red] --weights needs --envs with exactly one env (the weights follow "
+            "its reward terms)"
+        )
+        return 2
+    (env_id,) = args.envs
+    reports = []
+    for weights in args.weights:
+        with console.status(f"evaluating the experts of {env_id} ...") as status:
+            try:
+                report = weighting_report(
+                    env_id,
+                    weights,
+                    episodes=args.episodes,
+                    seed=args.seed,
+                    workers=args.workers,
+                    on_row=lambda row: status.update(f"{row['policy']} {row['mean']:.2f}"),
+                )
+            except ValueError as error:  # weights the env's task space refuses
+                console.print(f"[red]error:[/red] {escape(str(error))}")
+                return 2
+        reports.append(report)
+        if not args.json:
+            console.print(_report_table(report))
+    if args.json:
+        print(json.dumps(reports, indent=2))
+    return 0
+
+
+def weighting_report(
+    env_id: str,
+    weights,
+    episodes: int = 20,
+    seed: int = 0,
+    workers: int = 1,
+    on_row=None,
+) -> dict:
+    """How the expert of a task weighting does against the pre-training experts, on the
+    weighting's reward: the report of ``basis-bench experts`` (same keys, same evaluation
+    episodes) for the task ``weights`` (one per reward term; the test task's parameters) instead
+    of the env's test task, without the greedy rows and without a cache.
+
+    A test task asks for behaviour of its own only where its expert *clearly* beats the best
+    pre-training expert (``expert_minus_best_pretraining_expert``). ``features_per_episode``,
+    the mean per-episode sum of each reward feature of that expert, says what it does; where no
+    sum is negative, ``feature_shares`` gives each term's share of their total (on Fruit: the
+    share of each colour among the fruits it picks), else it is ``None``.
+
+    Raises:
+        ValueError: weights the env's task space refuses (the message says why).
+    """
+    import numpy as np
+
+    from basis_bench.demos.collect import collect_episodes
+    from basis_bench.envs import env_spaces, task_space
+    from basis_bench.experts import default_temperature, load_expert, random_policy
+    from basis_bench.experts.report import PolicyReturn, evaluate, paired_difference
+
+    space = task_space(env_id)
+    if len(weights) != len(space.terms):
+        raise ValueError(
+            f"{len(weights)} weights for {env_id}, whose reward terms are "
+            f"{', '.join(space.terms)}: give one weight per term"
+        )
+    name = ", ".join(f"{term} {w:g}" for term, w in zip(space.terms, weights))
+    task = space.task({"name": name, "weights": list(weights), "params": space.test[0].params})
+    results, rows = [], []
+
+    def add(row_name: str, result: PolicyReturn) -> None:
+        results.append(result)
+        rows.append({**result.to_dict(), "policy": row_name})
+        if on_row is not None:
+            on_row(rows[-1])
+
+    own = collect_episodes(
+        env_id,
+        task,
+        load_expert(env_id, task),
+        episodes=episodes,
+        seed=seed,
+        kind="eval",
+        progress=False,
+        workers=workers,
+    )
+    add(
+        f"expert {name} (T={default_temperature(env_id):g})",
+        PolicyReturn("expert", tuple(float(e.total_return) for e in own)),
+    )
+    add(
+        "random",
+        evaluate(
+            env_id, task, random_policy(int(env_spaces(env_id)[1].n)), episodes, seed, workers
+        ),
+    )
+    for other in space.train:
+        add(
+            f"expert {other.name}",
+            evaluate(env_id, task, load_expert(env_id, other), episodes, seed, workers),
+        )
+    best = 2 + int(np.argmax([r.mean for r in results[2:]]))
+    versus_random = paired_difference(results[0], results[1])
+    versus_best = paired_difference(results[0], results[best])
+    features = np.mean([e.reward_features.sum(axis=0) for e in own], axis=0)
+    shares = bool(np.all(features >= 0) and features.sum() > 0)
+    return {
+        "env_id": env_id,
+        "task": task.to_dict(),
+        "rows": rows,
+        "expert": rows[0],
+        "random": rows[1],
+        "best_pretraining_expert": rows[best],
+        "expert_minus_random": versus_random,
+        "expert_minus_best_pretraining_expert": versus_best,
+        "expert_beats_both": versus_random["clearly_better"] and versus_best["clearly_better"],
+        "episodes": episodes,
+        "features_per_episode": dict(zip(space.terms, features.tolist())),
+        "feature_shares": dict(zip(space.terms, (features / features.sum()).tolist()))
+        if shares
+        else None,
+    }
+
+
 def _report_table(report: dict) -> Table:
     task = report["task"]
 
@@ -98,13 +244,22 @@ def _report_table(report: dict) -> Table:
         verdict = "clearly better" if d["clearly_better"] else "NOT clearly better"
         return f"expert - {other}: {d['mean']:+.2f} [{low:+.2f}, {high:+.2f}] ({verdict})"
 
+    caption = (
+        "paired over the same episodes, 95% interval:\n"
+        + versus("expert_minus_random", "random")
+        + "\n"
+        + versus("expert_minus_best_pretraining_expert", "best other")
+    )
+    if "features_per_episode" in report:  # a weighting's report: what its expert does
+        shares = report["feature_shares"] or {}
+        caption += "\nthe expert's reward features per episode: " + ", ".join(
+            f"{term} {value:.2f}" + (f" ({100 * shares[term]:.0f}%)" if shares else "")
+            for term, value in report["features_per_episode"].items()
+        )
     table = Table(
         title=f"{report['env_id']}: true return on task {task['name']}",
         title_justify="left",
-        caption="paired over the same episodes, 95% interval:\n"
-        + versus("expert_minus_random", "random")
-        + "\n"
-        + versus("expert_minus_best_pretraining_expert", "best other"),
+        caption=caption,
         caption_justify="left",
     )
     for column in ("policy", "mean return", "std", "episodes"):
@@ -137,6 +292,16 @@ def cmd_train(args: argparse.Namespace, console: Console) -> int:
         data={k: provenance[k] for k in ("env_id", "sha256", "steps", "greedy_return")}
     )
     return 0
+
+
+def _weights(text: str) -> tuple[float, ...]:
+    try:
+        weights = tuple(float(t) for t in text.split(","))
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated numbers such as 0.8,0.2,0, got {text!r}"
+        ) from error
+    return weights
 
 
 def _env_list(text: str) -> list[str]:

@@ -1,17 +1,30 @@
 """The sweep profiles, as explicit values.
 
-=======  ==========================================  ==============  =====  ===================
-profile  agents                                      envs            seeds  demonstrations
-=======  ==========================================  ==============  =====  ===================
-smoke    every registered agent                      every env       1      30 (tiny budgets)
-quick    BASIS, its ablations and the baselines      BasisFruit-v1   3      100, 1000, 10000
-paper    every registered agent                      every env       10     1, 3, 10, ... 10000
-=======  ==========================================  ==============  =====  ===================
+==================  ======================================  =============  =====  ================
+profile             agents                                  envs           seeds  demonstrations
+==================  ======================================  =============  =====  ================
+smoke               every registered agent                  every env      1      30, tiny budgets
+quick               BASIS, its ablations and the baselines  BasisFruit-v1  3      100, 1k, 10k
+paper               every registered agent                  every env      10     1, 3, 10 ... 10k
+fruit-5seed         BASIS, its ablations and the baselines  BasisFruit-v1  5      10k
+fruit-5seed-online  IQ-Learn, online                        BasisFruit-v1  5      10k
+==================  ======================================  =============  =====  ================
 
 ``smoke`` is the CI run (minutes), ``quick`` the README's main job (under 15 minutes on 2 cores,
 then it prints the leaderboard), ``paper`` the paper's figures (demonstration counts on a log
 scale from 1 to 10,000 transitions, 10 seeds, the default budgets: days on a laptop, meant for a
 cluster with ``--backend ray``).
+
+``fruit-5seed`` and ``fruit-5seed-online`` together are the 5-seed Fruit measurement of BASIS,
+its ablations and the baselines (``docs/decisions.md``, 2026-12-15): 10,000 demonstration
+transitions, seeds 0-4, the paper's budgets (100k pre-training env steps, 1000 IRL gradient
+steps), 20 evaluation and 10 held-out episodes. ``fruit-5seed`` runs every agent offline
+(IQ-Learn with ``online=False``); ``fruit-5seed-online`` runs IQ-Learn online with 16,000
+reward-free env steps (the Fruit card's ``fruit-5seed-online`` budgets: BASIS's 16 env steps per
+update over the 1000 IRL updates). They are two sweeps because a budget holds for every agent of
+a sweep and a config for every cell of an agent. Read each one's own leaderboard (``run`` prints
+it): a leaderboard over both folders would pool IQ-Learn's offline and online records into one
+row.
 
 A profile's agent list names agents that may not be registered yet (the baselines); a profile
 skips those with a note, while an agent named on the command line must resolve.
@@ -104,6 +117,32 @@ PROFILES: Mapping[str, Profile] = MappingProxyType(
             heldout_episodes=10,
             epic=True,
             print_leaderboard=True,
+        ),
+        "fruit-5seed": Profile(
+            name="fruit-5seed",
+            description="Fruit: BASIS, ablations, baselines; 10000 demos, 5 seeds, paper budgets",
+            agents=PAPER_AGENTS,
+            envs=("BasisFruit-v1",),
+            demos=(10_000,),
+            seeds=(0, 1, 2, 3, 4),
+            eval_episodes=20,
+            heldout_episodes=10,
+            epic=True,
+            print_leaderboard=True,
+            agent_configs={"iq-learn": {"online": False}},
+        ),
+        "fruit-5seed-online": Profile(
+            name="fruit-5seed-online",
+            description="Fruit: IQ-Learn online (16000 reward-free env steps), as fruit-5seed",
+            agents=("iq-learn",),
+            envs=("BasisFruit-v1",),
+            demos=(10_000,),
+            seeds=(0, 1, 2, 3, 4),
+            eval_episodes=20,
+            heldout_episodes=10,
+            epic=True,
+            print_leaderboard=True,
+            agent_configs={"iq-learn": {"online": True}},
         ),
     }
 )
