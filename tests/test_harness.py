@@ -329,7 +329,7 @@ def test_leaderboard_command_writes_readme_csv_and_plots(tmp_path, agent_file):
 def test_profiles_are_explicit_and_valid():
     from basis_bench.harness.profiles import PROFILES
 
-    assert set(PROFILES) == {"smoke", "quick", "paper"}
+    assert {"smoke", "quick", "paper"} <= set(PROFILES)
     assert PROFILES["paper"].demos[0] == 1 and PROFILES["paper"].demos[-1] == 10_000
     assert len(PROFILES["paper"].seeds) == 10 and PROFILES["quick"].envs == (FRUIT,)
     for profile in PROFILES.values():

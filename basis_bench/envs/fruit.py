@@ -94,14 +94,12 @@ class BasisFruitEnv(MultiTaskMixin, MiniGridEnv):
     feature of a colour is 1 on the step a fruit of that colour is picked, else 0. Pre-training
     tasks ``train/0-2`` reward one colour each with weight 1; the test task ``test`` weighs red
     0.65, orange 0.35, green 0: its expert picks about 80 % red and 20 % orange fruit, the
-    behaviour the paper describes, and clearly out-scores every single-colour expert
-    (``basis-bench experts``; ``benchmarks/fruit_test_weights.py`` compares weightings). The
-    paper's test weights, red 0.8 and orange 0.2 (:data:`PAPER_TEST_WEIGHTS`), are not the
-    suite's: an orange is then worth a detour only when it is about 4 steps nearer than all 3
-    reds, which is rare, and an expert for them picks 91 % red fruit and scores no better than
-    the red-only expert of ``train/0`` (measured: -0.1, 95 % interval [-1.4, +1.1], over 20
-    paired episodes), so that test task would ask for no behaviour that pre-training had not
-    already shown.
+    behaviour the paper describes, and clearly out-scores every single-colour expert. The
+    paper's weights, red 0.8 / orange 0.2 (:data:`PAPER_TEST_WEIGHTS`), are not the suite's: an
+    orange is then rarely worth a detour, and their expert does no better than the red-only
+    expert of ``train/0``, so that task would ask for nothing pre-training had not shown
+    (``basis-bench experts --weights 0.8,0.2,0`` measures it; ``docs/decisions.md`` has the
+    numbers).
 
     **Termination**: never; **truncation** after ``max_steps`` (256) steps.
 
