@@ -344,6 +344,7 @@ def test_profiles_are_explicit_and_valid():
         ).check()
 
 
+@pytest.mark.slow
 def test_driving_sweep_or_skip(tmp_path, agent_file):
     from basis_bench.experts import load_expert
 

@@ -29,6 +29,8 @@ from basis_bench.harness.cli import add_harness_commands  # noqa: E402
 from basis_bench.harness.records import read_json, read_record, record_path  # noqa: E402
 from basis_bench.harness.validate import validate_folder  # noqa: E402
 
+pytestmark = pytest.mark.slow
+
 TINY_ARGS = (
     "--envs",
     FRUIT,

@@ -3,7 +3,11 @@ tiny budgets (the CI run of ``basis-bench run --profile smoke``)."""
 
 import json
 
+import pytest
+
 from basis_bench.cli import main
+
+pytestmark = pytest.mark.slow
 
 
 def test_smoke_profile_runs_every_agent_on_every_env(tmp_path):
