@@ -29,12 +29,12 @@ from basis_bench.agents.baselines.losses import (
     iql_shifted_q_target,
 )
 from basis_bench.agents.baselines.mt_irl import basis_pretrain_updates
-from basis_bench.agents.baselines.sources import expert_demonstration_source
 from basis_bench.agents.basis import BasisConfig
 from basis_bench.agents.registry import check_agent_class, get_agent_class
 from basis_bench.demos import collect_episodes, load_demonstrations, write_dataset
 from basis_bench.envs import ENV_IDS
 from basis_bench.experts import load_expert, random_policy
+from basis_bench.harness.data import expert_demonstration_source
 
 torch.set_num_threads(1)  # tiny networks: threads only add overhead (and share the machine)
 

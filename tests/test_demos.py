@@ -16,6 +16,7 @@ from basis_bench.demos import (
     DatasetExistsError,
     DatasetIntegrityError,
     DatasetNotFoundError,
+    DatasetTooSmallError,
     DemonstrationInfo,
     Demonstrations,
     collect_episodes,
@@ -403,10 +404,14 @@ def test_corrupted_metadata_file(written):
         ),
         (
             {"transitions": 3 * HORIZON + 1},
-            DatasetError,
+            DatasetTooSmallError,
             r"transitions=769 asked for, but .* holds 768 transitions in 3 trajectories",
         ),
-        ({"trajectories": 4}, DatasetError, "trajectories=4 asked for, but .* 3 trajectories"),
+        (
+            {"trajectories": 4},
+            DatasetTooSmallError,
+            "trajectories=4 asked for, but .* 3 trajectories",
+        ),
         ({}, DatasetError, "give how much to load: transitions=N .* or trajectories=N"),
         ({"transitions": 5, "trajectories": 1}, DatasetError, "not both"),
         ({"transitions": 0}, DatasetError, "transitions must be a positive integer, got 0"),
@@ -415,8 +420,9 @@ def test_corrupted_metadata_file(written):
 )
 def test_bad_requests(written, kwargs, error, match):
     root, dataset_id = written
-    with pytest.raises(error, match=match):
+    with pytest.raises(error, match=match) as raised:
         load_demonstrations(dataset_id, root=root, **kwargs)
+    assert type(raised.value) is error  # too small is told apart from a bad request by type
 
 
 def test_unknown_and_malformed_ids(written, tmp_path):
@@ -446,13 +452,13 @@ def test_overwrite_needs_force(episodes, written):
 
 
 def test_failed_write_leaves_nothing(episodes, tmp_path, monkeypatch):
-    import basis_bench.demos.dataset as dataset_module
+    import basis_bench.demos.store as store_module
 
     def fail(*args):
         raise RuntimeError("disk full")
 
     monkeypatch.delenv("MINARI_DATASETS_PATH", raising=False)
-    monkeypatch.setattr(dataset_module, "_update_minari_metadata", fail)
+    monkeypatch.setattr(store_module, "_update_minari_metadata", fail)
     with pytest.raises(RuntimeError, match="disk full"):
         write_dataset(episodes, env_id=FRUIT, task="test", expert=EXPERT, seed=0, root=tmp_path)
     assert list_datasets(tmp_path) == [] and list(tmp_path.rglob(".*")) == []

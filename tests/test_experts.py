@@ -14,8 +14,7 @@ import torch
 import basis_bench
 from basis_bench import experts
 from basis_bench.cli import main
-from basis_bench.demos import load_demonstrations
-from basis_bench.demos.collect import collect_episodes
+from basis_bench.demos import collect_episodes, load_demonstrations
 from basis_bench.experts.dqn import (
     DQNConfig,
     DrivingExpert,
@@ -25,6 +24,7 @@ from basis_bench.experts.dqn import (
 )
 from basis_bench.experts.fruit_planner import FruitPlanner
 from basis_bench.experts.policy import QPolicy, random_policy
+from basis_bench.io import sha256_file
 
 
 def test_fruit_planner_beats_random_and_prefers_its_colour():
@@ -247,7 +247,7 @@ def test_expert_checkpoint_tampering_is_detected(tmp_path, monkeypatch):
     checkpoint = tmp_path / f"{env_id}.pt"
     torch.save(network.state_dict(), checkpoint)
     config = {"hidden": 256, "gamma": 0.9}
-    record = {"kind": "dqn", "sha256": experts.file_sha256(checkpoint), "config": config}
+    record = {"kind": "dqn", "sha256": sha256_file(checkpoint), "config": config}
     checkpoint.with_suffix(".json").write_text(json.dumps(record))
     monkeypatch.setattr(experts, "CHECKPOINT_DIR", tmp_path)
     policy = experts.load_expert(env_id, "test")

@@ -390,7 +390,6 @@ def test_records_and_datasets_of_another_task_definition_are_redone(
     import dataclasses
 
     import basis_bench
-    import basis_bench.demos
     from basis_bench.harness import data
     from basis_bench.harness import spec as spec_module
     from basis_bench.harness.sweep import plan_sweep
@@ -407,12 +406,78 @@ def test_records_and_datasets_of_another_task_definition_are_redone(
     monkeypatch.setattr(data, "task_space", lambda env_id: redefined)
     assert [reason for _, reason in plan_sweep(sweep_spec, sweep, check=False)[0]] == ["stale"]
     collections = []
-    collect = basis_bench.demos.collect_episodes
+    collect = data.collect_episodes
 
     def counted_collect(*args, **kwargs):
         collections.append(1)
         return collect(*args, **kwargs)
 
-    monkeypatch.setattr(basis_bench.demos, "collect_episodes", counted_collect)
+    monkeypatch.setattr(data, "collect_episodes", counted_collect)
     data.ensure_dataset(FRUIT, "test", 0, 300, tmp_path)
     assert collections == [1]
+
+
+def _counting_collections(monkeypatch):
+    from basis_bench.harness import data
+
+    calls = []
+    collect = data.collect_episodes
+
+    def counted_collect(*args, **kwargs):
+        calls.append(kwargs)
+        return collect(*args, **kwargs)
+
+    monkeypatch.setattr(data, "collect_episodes", counted_collect)
+    return calls
+
+
+def test_load_or_collect_tells_missing_too_small_corrupt_and_foreign_apart(tmp_path, monkeypatch):
+    from basis_bench.demos import DatasetError
+    from basis_bench.experts import random_policy
+    from basis_bench.harness.data import Demonstrator, load_or_collect
+
+    calls = _counting_collections(monkeypatch)
+    demonstrator = Demonstrator({"kind": "random"}, lambda: random_policy(4))
+
+    def load(**amount):
+        return load_or_collect(FRUIT, "test", 0, tmp_path, demonstrator=demonstrator, **amount)
+
+    dataset_id, demos = load(transitions=300)  # missing: collected
+    assert len(demos) == 300 and len(calls) == 1
+    assert load(trajectories=2)[1].n_episodes == 2 and len(calls) == 1  # stored: read
+    three = load(trajectories=3)[1]  # too small: collected again
+    assert three.n_episodes == 3 and len(calls) == 2
+    data_file = tmp_path / dataset_id / "data" / "main_data.hdf5"
+    data_file.write_bytes(data_file.read_bytes()[:-100])  # corrupt: collected again
+    assert load(trajectories=3)[1].info.data_sha256 == three.info.data_sha256
+    assert len(calls) == 3
+    metadata = tmp_path / dataset_id / "data" / "metadata.json"
+    content = json.loads(metadata.read_text())
+    del content["basis_bench"]
+    metadata.write_text(json.dumps(content))  # not basis-bench's: refused, left alone
+    with pytest.raises(DatasetError, match="not a basis-bench demonstration dataset"):
+        load(trajectories=1)
+    assert len(calls) == 3
+    with pytest.raises(ValueError, match="exactly one of"):
+        load()
+
+
+def test_expert_demonstration_source_stores_and_reuses_datasets(tmp_path, monkeypatch):
+    """mt-irl's pre-training demonstrations: the demo stream of collection seed 3000 + s."""
+    from basis_bench.experts import random_policy
+    from basis_bench.harness.data import expert_demonstration_source
+
+    calls = _counting_collections(monkeypatch)
+
+    def expert(task):
+        return random_policy(4), {"kind": "random"}
+
+    source = expert_demonstration_source(FRUIT, 2, tmp_path, expert=expert)
+    demos = source(1, 300, None)
+    assert len(demos) == 300 and demos.info.seed == 3002
+    assert set(demos.info.episode_seeds) == {3002 * 1_000_000, 3002 * 1_000_000 + 1}
+    again = source(1, 200, None)
+    assert len(again) == 200 and again.info.data_sha256 == demos.info.data_sha256
+    assert len(calls) == 1
+    more = source(1, None, 3)  # more than stored: collected again
+    assert more.n_episodes == 3 and len(calls) == 2

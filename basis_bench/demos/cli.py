@@ -21,8 +21,9 @@ from rich.markup import escape
 from rich.table import Table
 
 from basis_bench.arguments import positive_int
-from basis_bench.demos.dataset import dataset_root, describe_dataset, list_datasets
 from basis_bench.demos.errors import DatasetError
+from basis_bench.demos.load import describe_dataset
+from basis_bench.demos.store import dataset_root, list_datasets
 from basis_bench.envs import env_card
 
 __all__ = ["add_demos_commands", "cmd_list", "cmd_show"]
@@ -70,7 +71,7 @@ def add_demos_commands(commands: argparse._SubParsersAction) -> None:
 def cmd_make(args: argparse.Namespace, console: Console) -> int:
     """Collect demonstrations of an env's expert and write them as a dataset."""
     from basis_bench.demos.collect import collect_episodes
-    from basis_bench.demos.dataset import write_dataset
+    from basis_bench.demos.store import write_dataset
     from basis_bench.experts import DEFAULT, expert_description, load_expert
 
     temperature = None if args.greedy else DEFAULT if args.temperature is None else args.temperature

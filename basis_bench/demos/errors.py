@@ -12,6 +12,8 @@ __all__ = [
     "DatasetExistsError",
     "DatasetIntegrityError",
     "DatasetNotFoundError",
+    "DatasetStaleError",
+    "DatasetTooSmallError",
 ]
 
 
@@ -29,3 +31,12 @@ class DatasetExistsError(DatasetError):
 
 class DatasetIntegrityError(DatasetError):
     """A dataset is truncated, corrupted or does not match its recorded checksums."""
+
+
+class DatasetTooSmallError(DatasetError):
+    """A dataset holds fewer transitions or trajectories than were asked for."""
+
+
+class DatasetStaleError(DatasetError):
+    """A dataset was collected by another demonstrator or for another task definition than the
+    one asked for (raised by whoever knows the current one: the harness)."""

@@ -30,7 +30,6 @@ The driving experts' weights are committed under ``checkpoints/`` with a JSON pr
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 from basis_bench.envs import env_card, load_entry_point, task_space
@@ -54,7 +53,6 @@ __all__ = [
     "default_temperature",
     "expert_description",
     "expert_settings",
-    "file_sha256",
     "load_expert",
     "random_policy",
     "same_expert",
@@ -120,7 +118,3 @@ def same_expert(recorded: dict, current: dict) -> bool:
 
 def checkpoint_path(env_id: str) -> Path:
     return CHECKPOINT_DIR / f"{env_id}.pt"
-
-
-def file_sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()

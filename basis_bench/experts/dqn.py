@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import copy
 import json
-import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -35,6 +34,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from torch import nn
 
 from basis_bench.envs import task_space
+from basis_bench.io import atomic_write, atomic_write_json, sha256_file
 from basis_bench.provenance import package_versions
 from basis_bench.tasks import Task
 
@@ -228,11 +228,9 @@ def make_network(env_id: str, hidden: int = 256, ego_relative: bool = False) -> 
     )
 
 
-def save_atomic(obj, path: Path) -> None:
-    """``torch.save`` to a temporary file, then rename: a reader never sees half a file."""
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+def _save_torch(obj, path: Path) -> None:
+    """``torch.save`` ``obj`` to ``path`` atomically (:func:`basis_bench.io.atomic_write`)."""
+    atomic_write(path, lambda file: torch.save(obj, file))
 
 
 def train_dqn(env_id: str, config: DQNConfig, run_dir: Path, quiet: bool = False) -> dict:
@@ -347,7 +345,7 @@ def train_dqn(env_id: str, config: DQNConfig, run_dir: Path, quiet: bool = False
                 if updates % config.target_update_every == 0:
                     target.load_state_dict(q.state_dict())
             if step % config.checkpoint_every < n or step >= config.total_steps:
-                save_atomic(
+                _save_torch(
                     {
                         "config": asdict(config),
                         "q": q.state_dict(),
@@ -406,27 +404,21 @@ def _update(q, target, optimiser, buffer, size, config, rng) -> None:
     optimiser.step()
 
 
-def write_json_atomic(data: dict, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    os.replace(tmp, path)
-
-
 def train_expert(env_id: str, config: DQNConfig, run_dir: Path, command: str) -> dict:
     """Train the driving expert of ``env_id`` and install it as the committed checkpoint
     (``basis_bench/experts/checkpoints/<env_id>.pt``) with its provenance JSON."""
-    from basis_bench.experts import checkpoint_path, file_sha256, load_expert
+    from basis_bench.experts import checkpoint_path, load_expert
     from basis_bench.experts.report import evaluate
 
     torch.set_num_threads(1)  # the simulators in the workers need the cores
     result = train_dqn(env_id, config, run_dir)
     path = checkpoint_path(env_id)
     path.parent.mkdir(parents=True, exist_ok=True)
-    save_atomic(result["state_dict"], path)
+    _save_torch(result["state_dict"], path)
     provenance = {
         "kind": "dqn",
         "env_id": env_id,
-        "sha256": file_sha256(path),
+        "sha256": sha256_file(path),
         "command": command,
         "seed": config.seed,
         "config": asdict(config),
@@ -436,15 +428,17 @@ def train_expert(env_id: str, config: DQNConfig, run_dir: Path, command: str) ->
         "resumed_at": result["resumed_at"],
         "versions": package_versions(),
     }
-    write_json_atomic(provenance, path.with_suffix(".json"))
+    atomic_write_json(path.with_suffix(".json"), provenance)
     # Mean return of the trained network alone, greedy, on each task of the suite, on
     # evaluation seeds (`basis-bench experts` measures the expert with its lookahead search).
     space = task_space(env_id)
     provenance["greedy_return"] = {
-        name: evaluate(env_id, task, load_expert(env_id, task, None, lookahead=0), 10, config.seed).mean
+        name: evaluate(
+            env_id, task, load_expert(env_id, task, None, lookahead=0), 10, config.seed
+        ).mean
         for name, task in space.tasks.items()
     }
-    write_json_atomic(provenance, path.with_suffix(".json"))
+    atomic_write_json(path.with_suffix(".json"), provenance)
     return provenance
 
 
@@ -454,7 +448,7 @@ class DrivingExpertFactory:
 
     @staticmethod
     def q_function(env_id: str, task: Task, settings: dict):
-        from basis_bench.experts import checkpoint_path, file_sha256
+        from basis_bench.experts import checkpoint_path
 
         path = checkpoint_path(env_id)
         if not path.exists():
@@ -463,7 +457,7 @@ class DrivingExpertFactory:
                 f"`basis-bench experts train --env {env_id}`"
             )
         record = _provenance_file(env_id)
-        digest = file_sha256(path)
+        digest = sha256_file(path)
         if record["sha256"] != digest:
             raise ValueError(
                 f"expert checkpoint {path} has sha256 {digest}, but its provenance file says "

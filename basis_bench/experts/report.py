@@ -9,8 +9,8 @@ Every policy is rolled out from the same evaluation seeds, so two policies' retu
 episode by episode (same initial traffic or fruit layout). The expert *clearly* beats another
 policy when the 95% interval of the mean paired difference lies above zero.
 
-A driving report takes about an hour on 2 cores, so each row's returns are cached (one JSON file
-per row, written atomically, keyed by everything the returns depend on): an interrupted report
+A driving report is slow (the simulators), so each row's returns are cached (one JSON file per
+row, written atomically, keyed by everything the returns depend on): an interrupted report
 resumes at the first row it had not finished, and a changed expert recomputes only its rows.
 """
 
@@ -23,7 +23,6 @@ from pathlib import Path
 
 import numpy as np
 
-from basis_bench.demos.collect import collect_episodes
 from basis_bench.envs import env_spaces, task_space
 from basis_bench.experts import (
     default_temperature,
@@ -32,6 +31,8 @@ from basis_bench.experts import (
     load_expert,
     random_policy,
 )
+from basis_bench.io import JSONFileError, atomic_write_json, read_json
+from basis_bench.rollouts import episode_seeds, run_episodes
 from basis_bench.version import __version__
 
 DEFAULT_CACHE = Path(".cache") / "expert-report"
@@ -64,18 +65,11 @@ class PolicyReturn:
 
 
 def evaluate(env_id: str, task, policy, episodes: int, seed: int, workers: int = 1) -> PolicyReturn:
-    """True returns of ``policy`` on ``task`` over evaluation-stream episodes (the same in any
-    number of worker processes)."""
-    rollouts = collect_episodes(
-        env_id,
-        task,
-        policy,
-        episodes=episodes,
-        seed=seed,
-        kind="eval",
-        progress=False,
-        workers=workers,
-    )
+    """True returns of ``policy`` on ``task`` over the first ``episodes`` episodes of the
+    ``eval`` stream of ``seed`` (the same in any number of worker processes)."""
+    task = task_space(env_id).task(task)
+    seeds = episode_seeds("eval", seed, episodes)
+    rollouts = run_episodes(env_id, task, policy, seeds, workers=workers)
     name = getattr(policy, "kind", "policy")
     return PolicyReturn(name, tuple(float(e.total_return) for e in rollouts))
 
@@ -120,7 +114,9 @@ def expert_report(
             if task is None:
                 policy = random_policy(gym_action_count(env_id))
             else:
-                policy = load_expert(env_id, task, row_temperature, **_lookahead(env_id, row_lookahead))
+                policy = load_expert(
+                    env_id, task, row_temperature, **_lookahead(env_id, row_lookahead)
+                )
             result = evaluate(env_id, test, policy, episodes, seed, workers)
             _write_row(cache_dir, env_id, key, result)
         results.append(result)
@@ -177,6 +173,7 @@ def _row_key(env_id, test, task, temperature, lookahead, episodes, seed) -> dict
 
 
 def _row_path(cache_dir: Path, env_id: str, key: dict) -> Path:
+    # Not io.sha256_json (compact JSON): the digest of this text names the rows cached so far.
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
     return Path(cache_dir) / env_id / f"{digest}.json"
 
@@ -188,8 +185,8 @@ def _read_row(cache_dir: Path | None, env_id: str, key: dict) -> PolicyReturn | 
         return None
     path = _row_path(cache_dir, env_id, key)
     try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
+        data = read_json(path)
+    except JSONFileError:
         return None
     if data.get("key") != key or len(data.get("returns", ())) != key["episodes"]:
         return None
@@ -199,7 +196,5 @@ def _read_row(cache_dir: Path | None, env_id: str, key: dict) -> PolicyReturn | 
 def _write_row(cache_dir: Path | None, env_id: str, key: dict, result: PolicyReturn) -> None:
     if cache_dir is None:
         return
-    from basis_bench.harness.records import atomic_write_json
-
     data = {"key": key, "policy": result.policy, "returns": list(result.returns)}
     atomic_write_json(_row_path(cache_dir, env_id, key), data)

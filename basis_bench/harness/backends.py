@@ -34,8 +34,9 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing.managers import SyncManager
 from typing import TYPE_CHECKING, Any
 
-from basis_bench.harness.records import atomic_write_json, record_path
+from basis_bench.harness.records import record_path
 from basis_bench.harness.spec import Cell, SweepError
+from basis_bench.io import atomic_write_json
 
 if TYPE_CHECKING:
     from basis_bench.harness.evaluate import Paths

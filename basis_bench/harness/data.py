@@ -1,50 +1,66 @@
-"""What the harness prepares before cells run, once per (env, task, seed).
+"""What the harness prepares before cells run: demonstration datasets and references.
 
 * **Demonstrations**: the env's expert (:func:`~basis_bench.experts.load_expert`, the default
-  Boltzmann temperature) on the task, from the ``demo`` seed stream of the run seed, stored as
-  one dataset holding the sweep's largest demonstration count under the results root's
-  ``datasets/`` (a smaller request reads the first ``n`` transitions: every episode depends only
-  on its seed, so the first ``n`` are the same whatever the dataset's size).
+  Boltzmann temperature) on the task, from the ``demo`` stream of the run seed, stored once
+  under the results root's ``datasets/`` with the sweep's largest demonstration count; a smaller
+  request reads the first ``n`` transitions (each episode depends on its seed only, so the first
+  ``n`` are the same whatever the dataset's size). mt-irl's pre-training-task demonstrations
+  (:func:`expert_demonstration_source`) come the same way from the demo stream of
+  :func:`~basis_bench.rollouts.pretraining_demo_seed`. Both go through :func:`load_or_collect`.
 * **Reference**: the expert's and the uniform random policy's true returns on the first
-  ``eval_episodes`` episodes of the ``eval`` stream (the same starts every agent is scored on),
-  the expert's behaviour statistics there, and, from its first ``heldout_episodes`` episodes,
+  ``eval_episodes`` episodes of the ``eval`` stream (the starts every agent is scored on), the
+  expert's behaviour statistics there, and, from its first ``heldout_episodes`` episodes,
   held-out expert transitions with their true rewards and features for the reward metrics
-  (``heldout.npz``, read with ``allow_pickle=False``). No demonstration starts from those seeds.
+  (``references/<env>--<task>--s<seed>.npz`` in the sweep folder, read with
+  ``allow_pickle=False``). No demonstration starts from those seeds.
+
+The harness, not the agent, decides which expert demonstrates and from which seeds.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import gymnasium as gym
 import numpy as np
 
+from basis_bench import experts
 from basis_bench.demos import (
-    DatasetError,
     DatasetExistsError,
+    DatasetIntegrityError,
     DatasetNotFoundError,
-    Episode,
+    DatasetStaleError,
+    DatasetTooSmallError,
+    Demonstrations,
+    collect_episodes,
+    dataset_record,
     default_dataset_id,
-    describe_dataset,
-    episode_seed,
     load_demonstrations,
-    policy_rng,
     write_dataset,
 )
-from basis_bench.demos.collect import start_episode
 from basis_bench.envs import env_card, env_spaces, task_space
-from basis_bench.harness.records import atomic_write_json, read_json
+from basis_bench.experts import load_expert, random_policy, same_expert
+from basis_bench.io import atomic_write, atomic_write_json, read_json
+from basis_bench.rollouts import Episode, Policy, episode_seeds, pretraining_demo_seed, run_episodes
+
+if TYPE_CHECKING:
+    from basis_bench.agents.protocol import DemonstrationSource
 
 __all__ = [
     "GAMMA",
+    "Demonstrator",
     "EvalRollout",
     "Reference",
     "demo_dataset_id",
     "ensure_dataset",
     "ensure_reference",
+    "expert_demonstration_source",
     "expert_description",
+    "load_or_collect",
+    "load_reference",
     "rollouts",
 ]
 
@@ -54,66 +70,167 @@ GAMMA = 0.99
 REFERENCE_FORMAT = "basis-bench-reference/1"
 
 
+# ---------------------------------------------------------------------- demonstrations
 def expert_description(env_id: str) -> dict:
     """The dataset description of the env's default demonstrator (kind, temperature, gamma and,
     for the driving experts, checkpoint sha256 and lookahead), from its card and provenance."""
-    from basis_bench import experts
-
     return experts.expert_description(env_id)
 
 
 def demo_dataset_id(env_id: str, task: str, seed: int) -> str:
+    """The id of the test task's demonstrations of run ``seed``."""
     return default_dataset_id(env_id, task, expert_description(env_id), seed)
 
 
-def ensure_dataset(env_id: str, task: str, seed: int, transitions: int, root: Path) -> str:
-    """The id of a demonstration dataset under ``root`` holding at least ``transitions``
-    (collected and written if missing or too small)."""
-    from basis_bench.demos import collect_episodes
-    from basis_bench.experts import load_expert, same_expert
+@dataclass(frozen=True)
+class Demonstrator:
+    """Who demonstrates: the JSON-ready description a dataset records (with its ``kind``; the
+    dataset id and the staleness check use it) and the policy, made only to collect."""
 
-    dataset_id = demo_dataset_id(env_id, task, seed)
-    force = False
+    description: dict
+    policy: Callable[[], Policy]
+
+
+def _default_demonstrator(env_id: str, task: str) -> Demonstrator:
+    return Demonstrator(expert_description(env_id), lambda: load_expert(env_id, task))
+
+
+def _load_current(
+    dataset_id: str, root, env_id: str, task: str, description: dict, amount: dict
+) -> Demonstrations:
+    """The dataset's demonstrations, if it exists, verifies, is large enough and is current.
+
+    Raises:
+        DatasetNotFoundError: missing.
+        DatasetTooSmallError: fewer transitions or trajectories than ``amount``.
+        DatasetIntegrityError: corrupt (truncated, damaged, a checksum fails).
+        DatasetStaleError: collected by another expert or for another task definition.
+    """
+    demos = load_demonstrations(dataset_id, root=root, env_id=env_id, **amount)
+    record = dataset_record(dataset_id, root=root)
+    if not same_expert(record["expert"], description):
+        raise DatasetStaleError(
+            f"dataset {dataset_id!r} was collected by expert {record['expert']}, not by the "
+            f"current one {description}"
+        )
+    if record["task"] != task_space(env_id).task(task).to_dict():
+        raise DatasetStaleError(
+            f"dataset {dataset_id!r} was collected for task {record['task']}, which is now "
+            f"defined as {task_space(env_id).task(task).to_dict()}"
+        )
+    return demos
+
+
+def load_or_collect(
+    env_id: str,
+    task: str,
+    seed: int,
+    root: str | os.PathLike,
+    *,
+    transitions: int | None = None,
+    trajectories: int | None = None,
+    demonstrator: Demonstrator | None = None,
+    progress: bool = False,
+) -> tuple[str, Demonstrations]:
+    """``(dataset id, demonstrations)``: the first ``transitions`` (or ``trajectories``) of the
+    demonstrator's dataset of ``task`` from the ``demo`` stream of collection seed ``seed``,
+    stored under ``root`` (the default dataset id).
+
+    A dataset that is missing is collected; one that is too small, stale (another expert or task
+    definition) or corrupt is collected again and replaced. Any other dataset error (say, a
+    dataset of that id that basis-bench did not write) is raised.
+
+    Arguments:
+        demonstrator: default: the env's expert (:func:`expert_description`,
+            :func:`~basis_bench.experts.load_expert`).
+    """
+    if (transitions is None) == (trajectories is None):
+        raise ValueError("give exactly one of transitions=N or trajectories=N")
+    demonstrator = demonstrator or _default_demonstrator(env_id, task)
+    description = demonstrator.description
+    dataset_id = default_dataset_id(env_id, task, description, seed)
+    amount = {"transitions": transitions, "trajectories": trajectories}
     try:
-        load_demonstrations(dataset_id, root=root, env_id=env_id, transitions=transitions)
-        recorded = describe_dataset(dataset_id, root=root)
-        current_task = task_space(env_id).task(task).to_dict()
-        if same_expert(recorded["expert"], expert_description(env_id)) and (
-            recorded["task"] == current_task
-        ):
-            return dataset_id
-        force = True  # demonstrations of an earlier expert or task definition: collect again
+        return dataset_id, _load_current(dataset_id, root, env_id, task, description, amount)
     except DatasetNotFoundError:
-        pass
-    except DatasetError:  # too small (or corrupted): collect again and replace it
-        force = True
-    expert = load_expert(env_id, task)
-    workers = env_card(env_id).workers(os.cpu_count())
+        force = False
+    except (DatasetTooSmallError, DatasetStaleError, DatasetIntegrityError):
+        force = True  # collect again and replace it
     episodes = collect_episodes(
         env_id,
         task,
-        expert,
+        demonstrator.policy(),
         transitions=transitions,
+        episodes=trajectories,
         seed=seed,
         kind="demo",
-        progress=False,
-        workers=workers,
+        progress=progress,
+        workers=env_card(env_id).workers(os.cpu_count()),
     )
-    description = expert_description(env_id)
-    description["mean_return"] = float(np.mean([e.total_return for e in episodes]))
+    mean_return = float(np.mean([e.total_return for e in episodes]))
     try:
         write_dataset(
             episodes,
             env_id=env_id,
             task=task,
-            expert=description,
+            expert={**description, "mean_return": mean_return},
             seed=seed,
             root=root,
             force=force,
         )
     except DatasetExistsError:  # written meanwhile by another process: the same episodes
         pass
-    return dataset_id
+    return dataset_id, load_demonstrations(dataset_id, root=root, env_id=env_id, **amount)
+
+
+def ensure_dataset(env_id: str, task: str, seed: int, transitions: int, root: Path) -> str:
+    """The id of the test task's demonstration dataset of run ``seed`` under ``root``, holding
+    at least ``transitions`` (see :func:`load_or_collect`)."""
+    return load_or_collect(env_id, task, seed, root, transitions=transitions)[0]
+
+
+def expert_demonstration_source(
+    env_id: str,
+    seed: int,
+    root: str | os.PathLike,
+    *,
+    expert: Callable[[str], tuple[Policy, dict]] | None = None,
+    progress: bool = False,
+) -> DemonstrationSource:
+    """mt-irl's pre-training demonstrations: a
+    :data:`~basis_bench.agents.protocol.DemonstrationSource` whose task ``k`` is ``train/k``'s
+    expert from the demo stream of collection seed
+    :func:`~basis_bench.rollouts.pretraining_demo_seed` ``(seed)``, stored once per task under
+    ``root`` and loaded from there afterwards.
+
+    Arguments:
+        expert: ``expert(task_name) -> (policy, description)``, the demonstrator of a task and
+            its JSON-ready description with a ``kind`` (default: the env's expert; tests pass a
+            random policy for the driving envs, whose experts may not be trained).
+    """
+    collection_seed = pretraining_demo_seed(seed)
+
+    def source(
+        task_index: int, transitions: int | None, trajectories: int | None
+    ) -> Demonstrations:
+        task = f"train/{int(task_index)}"
+        if expert is None:
+            demonstrator = _default_demonstrator(env_id, task)
+        else:
+            policy, description = expert(task)
+            demonstrator = Demonstrator(description, lambda: policy)
+        return load_or_collect(
+            env_id,
+            task,
+            collection_seed,
+            root,
+            transitions=transitions,
+            trajectories=trajectories,
+            demonstrator=demonstrator,
+            progress=progress,
+        )[1]
+
+    return source
 
 
 # ---------------------------------------------------------------------- rollouts
@@ -131,65 +248,17 @@ class EvalRollout:
 
 def rollouts(env_id: str, task: str, policy, seed: int, n: int, on_episode=None) -> EvalRollout:
     """``n`` episodes of ``policy`` (``act(obs, rng)`` or a callable) on the ``eval`` stream of
-    ``seed``: episode ``i`` resets with ``episode_seed("eval", seed, i)`` and the policy draws from
-    ``policy_rng`` of that seed, as :func:`~basis_bench.demos.collect_episodes` does; also logs
-    ``info["lane"]`` where the env reports it."""
-    act = policy.act if hasattr(policy, "act") else policy
-    env = gym.make(env_id, task=task)
-    episodes, lanes = [], []
-    n_actions = env.action_space.n
-    try:
-        for i in range(n):
-            s = episode_seed("eval", seed, i)
-            obs, _ = env.reset(seed=s)
-            start_episode(act, env)
-            rng = policy_rng(s)
-            observations, actions, rewards, features, terms, truncs, lane = (
-                [obs],
-                [],
-                [],
-                [],
-                [],
-                [],
-                [],
-            )
-            while True:
-                action = int(act(obs, rng))
-                if not 0 <= action < n_actions:
-                    raise ValueError(
-                        f"the policy returned action {action}, not in [0, {n_actions})"
-                    )
-                obs, reward, terminated, truncated, info = env.step(action)
-                observations.append(obs)
-                actions.append(action)
-                rewards.append(reward)
-                features.append(info["reward_features"])
-                terms.append(terminated)
-                truncs.append(truncated)
-                if "lane" in info:
-                    lane.append(int(info["lane"]))
-                if terminated or truncated:
-                    break
-            episodes.append(
-                Episode(
-                    observations=np.asarray(observations, dtype=env.observation_space.dtype),
-                    actions=np.asarray(actions, dtype=np.int64),
-                    rewards=np.asarray(rewards, dtype=np.float64),
-                    reward_features=np.asarray(features, dtype=np.float64).reshape(
-                        len(actions), -1
-                    ),
-                    terminations=np.asarray(terms, dtype=bool),
-                    truncations=np.asarray(truncs, dtype=bool),
-                    seed=s,
-                )
-            )
-            lanes.append(np.asarray(lane, dtype=np.int64))
-            if on_episode is not None:
-                on_episode(i + 1, n)
-    finally:
-        env.close()
-    has_lanes = all(len(lane) == len(e) for lane, e in zip(lanes, episodes))
-    return EvalRollout(episodes, lanes if has_lanes else None)
+    ``seed`` (:func:`~basis_bench.rollouts.run_episodes`), logging ``info["lane"]`` where the
+    env reports it; ``on_episode(done, n)`` is called after each episode."""
+    episodes = []
+    seeds = episode_seeds("eval", seed, n)
+    for episode in run_episodes(env_id, task, policy, seeds, log_info=("lane",)):
+        episodes.append(episode)
+        if on_episode is not None:
+            on_episode(len(episodes), n)
+    if all("lane" in e.step_info for e in episodes):
+        return EvalRollout(episodes, [e.step_info["lane"].astype(np.int64) for e in episodes])
+    return EvalRollout(episodes, None)
 
 
 # ---------------------------------------------------------------------- reference
@@ -222,8 +291,6 @@ def ensure_reference(
     sweep_dir: Path, env_id: str, task: str, seed: int, eval_episodes: int, heldout_episodes: int
 ) -> Path:
     """Compute and store the reference of (env, task, seed) unless a matching one exists."""
-    from basis_bench.experts import load_expert, random_policy
-
     json_path, npz_path = _reference_paths(sweep_dir, env_id, task, seed)
     settings = {
         "eval_episodes": eval_episodes,
@@ -252,10 +319,7 @@ def ensure_reference(
         "rewards": np.concatenate([e.rewards for e in held]),
         "features": np.concatenate([e.reward_features for e in held]),
     }
-    npz_path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = npz_path.with_name(f".{npz_path.name}.{os.getpid()}.tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, npz_path)
+    atomic_write(npz_path, lambda file: np.savez_compressed(file, **arrays))
     atomic_write_json(
         json_path,
         {
@@ -274,6 +338,8 @@ def ensure_reference(
 
 
 def load_reference(sweep_dir: Path, env_id: str, task: str, seed: int) -> Reference:
+    """The stored reference of (env, task, seed) (:class:`~basis_bench.io.JSONFileError` if its
+    JSON does not read)."""
     json_path, npz_path = _reference_paths(sweep_dir, env_id, task, seed)
     data = read_json(json_path)
     with np.load(npz_path, allow_pickle=False) as held:

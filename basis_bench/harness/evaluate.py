@@ -32,9 +32,16 @@ from pathlib import Path
 import numpy as np
 
 from basis_bench.envs import env_card, env_spaces
-from basis_bench.harness.data import GAMMA, load_reference, rollouts
+from basis_bench.harness.data import (
+    GAMMA,
+    demo_dataset_id,
+    expert_demonstration_source,
+    load_reference,
+    rollouts,
+)
 from basis_bench.harness.records import provenance, settings_sha256
 from basis_bench.harness.spec import Cell, SweepSpec, budgets_to_dict
+from basis_bench.io import sha256_arrays
 
 __all__ = ["Paths", "run_cell"]
 
@@ -54,23 +61,6 @@ class Paths:
 
     def to_dict(self) -> dict:
         return {"sweep_dir": str(self.sweep_dir), "root": str(self.root)}
-
-
-def _demonstration_source(env_id: str, seed: int, root: Path):
-    try:
-        from basis_bench.agents.baselines.sources import expert_demonstration_source
-    except ImportError:
-        return None
-    return expert_demonstration_source(env_id, seed, root)
-
-
-def _sha256_arrays(*arrays) -> str:
-    import hashlib
-
-    digest = hashlib.sha256()
-    for array in arrays:
-        digest.update(np.ascontiguousarray(array).tobytes())
-    return digest.hexdigest()
 
 
 def _reward_metrics(agent, cell: Cell, held: dict, agent_eps, epic: bool) -> dict:
@@ -186,7 +176,6 @@ def run_cell(
     from basis_bench.agents import make_irl_problem, make_pretraining_suite, pretrain_or_load
     from basis_bench.demos import load_demonstrations
     from basis_bench.harness.agents import resolve_agent
-    from basis_bench.harness.data import demo_dataset_id
     from basis_bench.metrics import normalised_score, value_summary
 
     report = report or (lambda stage, fraction=None: None)
@@ -228,7 +217,9 @@ def run_cell(
             cell.env_id,
             budgets.pretrain_env_steps,
             cell.seed,
-            demonstration_source=_demonstration_source(cell.env_id, cell.seed, paths.datasets),
+            demonstration_source=expert_demonstration_source(
+                cell.env_id, cell.seed, paths.datasets
+            ),
             progress=agent_progress,
         )
         pre = pretrain_or_load(agent, suite, paths.cache)
@@ -249,7 +240,7 @@ def run_cell(
         record["dataset"] = {
             "dataset_id": dataset_id,
             "data_sha256": demos.info.data_sha256,
-            "selection_sha256": _sha256_arrays(
+            "selection_sha256": sha256_arrays(
                 demos.observations, demos.actions, demos.next_observations
             ),
             "selection": demos.info.selection,

@@ -5,7 +5,9 @@ A sweep folder holds::
     manifest.json                  the sweep's spec and cells (written before any cell runs)
     cells/<env>/<cell id>.json     one record per cell
     references/...                 expert and random returns per (env, task, seed)
-    datasets/, cache/              demonstration datasets and pre-trained states
+
+and its parent, the results root, the ``datasets/`` and ``cache/`` (demonstration datasets and
+pre-trained states) that its sweeps share (see :class:`~basis_bench.harness.evaluate.Paths`).
 
 A record (``format`` :data:`RECORD_FORMAT`) is::
 
@@ -21,35 +23,37 @@ A record (``format`` :data:`RECORD_FORMAT`) is::
       "budgets_used": {"pretrain_env_steps", "irl_env_steps"},
       "timing": {"wall_s", "pretrain_s", "pretrain_cached", "fit_s", "eval_s"},
       "agent": {"spec", "name", "class", "has_reward", "config"},
-      "dataset": {"dataset_id", "data_sha256", "transitions", "episodes", "selection"},
+      "dataset": {"dataset_id", "data_sha256", "selection_sha256", "selection", "transitions",
+                  "episodes", "dataset_transitions"},
+      "pretrain": {"cached", "state_file", "demonstrations_used"},   # once pre-training ran
       "provenance": {"package_versions", "git_revision", "python", "platform", "created"}
     }
 
-Writes go to a temporary file in the same folder, then ``os.replace``: a reader sees the old
-file or the new one, never half of one. A killed sweep leaves at most stray ``.*.tmp`` files,
-which :func:`read_record` never reads and the next run removes.
+Records are written with :func:`basis_bench.io.atomic_write_json`: a reader sees the old file or
+the new one, never half of one. A killed sweep leaves at most stray ``.*.tmp`` files, which
+:func:`read_record` never reads and the next run removes.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
 import platform
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 from basis_bench.harness.spec import Cell
+from basis_bench.io import JSONFileError
+from basis_bench.io import read_json as read_json_file
+from basis_bench.provenance import package_versions
 
 __all__ = [
     "MANIFEST_FORMAT",
     "RECORD_FORMAT",
     "RecordError",
-    "atomic_write_json",
     "check_record",
     "git_revision",
     "provenance",
@@ -81,56 +85,17 @@ PROVENANCE_FIELDS = ("package_versions", "git_revision", "python", "platform", "
 OK_METRICS = ("agent_return", "expert_return", "random_return", "value_difference")
 
 
-class RecordError(ValueError):
+class RecordError(JSONFileError):
     """A result file is missing, unreadable or does not follow the schema."""
 
 
-def _reject_constant(name: str):
-    raise ValueError(f"non-standard JSON constant {name}")
-
-
 def read_json(path: str | os.PathLike) -> dict:
-    """Parse a JSON object from ``path``: data only (no pickle), NaN/Infinity written as null."""
+    """Parse a JSON object from ``path`` (:func:`basis_bench.io.read_json`: data only, no
+    pickle, NaN/Infinity refused), raising :class:`RecordError`."""
     try:
-        text = Path(path).read_text(encoding="utf-8")
-        data = json.loads(text, parse_constant=_reject_constant)
-    except (OSError, UnicodeDecodeError, ValueError) as error:
-        raise RecordError(f"{path}: not a readable JSON file ({error})") from error
-    if not isinstance(data, dict):
-        raise RecordError(f"{path}: a JSON object was expected, got {type(data).__name__}")
-    return data
-
-
-def _clean(value):
-    """JSON-ready: NaN and infinities become None, numpy scalars plain numbers."""
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
-    if hasattr(value, "item") and not isinstance(value, str | bytes):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
-def atomic_write_json(path: str | os.PathLike, data: dict) -> Path:
-    """Write ``data`` as JSON to ``path`` atomically (temporary file, fsync, ``os.replace``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(_clean(data), indent=2, sort_keys=True, allow_nan=False) + "\n"
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as file:
-            file.write(text)
-            file.flush()
-            os.fsync(file.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+        return read_json_file(path)
+    except JSONFileError as error:
+        raise RecordError(str(error)) from error
 
 
 def settings_sha256(cell: Cell, settings: dict) -> str:
@@ -171,8 +136,6 @@ def git_revision() -> str | None:
 
 
 def provenance() -> dict:
-    from basis_bench.provenance import package_versions
-
     return {
         "package_versions": package_versions(),
         "git_revision": git_revision(),

@@ -43,13 +43,13 @@ from basis_bench.harness.records import (
     CELLS_DIR,
     MANIFEST_FORMAT,
     RecordError,
-    atomic_write_json,
     read_json,
     read_record,
     record_path,
     settings_sha256,
 )
 from basis_bench.harness.spec import Cell, SweepError, SweepSpec
+from basis_bench.io import atomic_write_json
 
 __all__ = ["SweepResult", "plan_sweep", "prepare", "run_sweep", "sweep_name"]
 

@@ -1,4 +1,4 @@
-"""Demonstration datasets on disk, as Minari datasets, and their typed loaders.
+"""Demonstration datasets on disk: ids, paths, writing and the checksums.
 
 **Layout.** A dataset is a plain Minari (HDF5) dataset, so ``minari.load_dataset(dataset_id)``
 reads it when ``MINARI_DATASETS_PATH`` points at its root::
@@ -8,10 +8,11 @@ reads it when ``MINARI_DATASETS_PATH`` points at its root::
     <root>/basis-bench/fruit-test-planner-greedy-s0-v1/data/main_data.hdf5
 
 *root* is the ``root`` argument, else ``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``
-(Minari's own default). Per episode Minari stores ``observations`` (``T + 1`` rows),
-``actions``, ``rewards``, ``terminations`` and ``truncations`` (``T`` rows each), the reset
-seed, and, in ``infos/reward_features``, the reward features (``T`` rows: row ``t`` belongs to
-step ``t``, there is no row for the reset).
+(Minari's own default); the harness keeps its datasets under ``<results root>/datasets``. Per
+episode Minari stores ``observations`` (``T + 1`` rows), ``actions``, ``rewards``,
+``terminations`` and ``truncations`` (``T`` rows each), the reset seed, and, in
+``infos/reward_features``, the reward features (``T`` rows: row ``t`` belongs to step ``t``,
+there is no row for the reset).
 
 **Ids** follow Minari's ``namespace/name-vN`` rule. The default id is
 ``basis-bench/<env>-<task>-<expert kind>[-<temperature>]-s<seed>-v1``, e.g.
@@ -26,7 +27,7 @@ the *record*: env id, task, reward terms, expert description, seed and seed stre
 seeds and lengths, episode and transition counts, observation shape and dtype, number of
 actions, return statistics, package versions, creation time and the checksums.
 
-**Checksums** (all sha256, all checked on every load):
+**Checksums** (all sha256, all checked by :func:`read_stored`, so on every load):
 
 * ``data_sha256``, over the canonical arrays (see :func:`data_sha256`): for each episode in
   order, for each of observations (their stored dtype), actions (int64), rewards (float64),
@@ -37,11 +38,6 @@ actions, return statistics, package versions, creation time and the checksums.
   any damage to the file, also in bytes the arrays do not read.
 * ``record_sha256``: over the record without its ``checksum`` entry, as compact JSON with sorted
   keys, so an edited record (a changed task, say) is caught too.
-
-**What an agent gets.** :func:`load_demonstrations` returns :class:`Demonstrations`, with no
-rewards, no reward features and no task; its ``info`` (:class:`DemonstrationInfo`) keeps only
-what does not reveal the reward. :func:`load_evaluation_data` returns the rewards, reward
-features and task, for metrics only.
 
 **Writes are atomic**: the dataset is built in a hidden staging folder under the root and renamed
 into place; an existing dataset is only replaced with ``force=True``.
@@ -67,7 +63,6 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from basis_bench.demos.collect import SEED_KINDS, Episode, episode_seeds
 from basis_bench.demos.errors import (
     DatasetError,
     DatasetExistsError,
@@ -75,23 +70,25 @@ from basis_bench.demos.errors import (
     DatasetNotFoundError,
 )
 from basis_bench.envs import task_space
+from basis_bench.io import sha256_file, sha256_json
 from basis_bench.provenance import package_versions
+from basis_bench.rollouts import SEED_KINDS, Episode, episode_seeds
 from basis_bench.tasks import Task, TaskSpec
 
 __all__ = [
+    "DATASET_VERSION",
     "DEFAULT_ROOT",
+    "FORMAT",
     "NAMESPACE",
     "RECORD_KEY",
-    "DemonstrationInfo",
-    "Demonstrations",
-    "EvaluationData",
+    "StoredDataset",
     "data_sha256",
+    "dataset_dir",
     "dataset_root",
     "default_dataset_id",
-    "describe_dataset",
     "list_datasets",
-    "load_demonstrations",
-    "load_evaluation_data",
+    "read_record",
+    "read_stored",
     "write_dataset",
 ]
 
@@ -99,12 +96,12 @@ DEFAULT_ROOT = Path("~/.minari/datasets")
 """The datasets root when neither ``root`` nor ``$MINARI_DATASETS_PATH`` is given (Minari's)."""
 
 NAMESPACE = "basis-bench"
+"""The Minari namespace of default dataset ids."""
 
 DATASET_VERSION = 1
 """The version of the default dataset ids (``...-v1``). Bumped whenever what a default id
-holds changes; ids of an earlier version refuse to load. v1 (2026-12-15): ``BasisFruit-v1`` and
-its test task red 0.65 / orange 0.35, the 5-step driving experts."""
-"""The Minari namespace of default dataset ids."""
+holds changes; ids of an earlier version refuse to load (the versions are listed in
+``docs/decisions.d/data.md``)."""
 
 RECORD_KEY = "basis_bench"
 """The key of basis-bench's record in Minari's ``metadata.json``."""
@@ -122,94 +119,7 @@ _ID_RE = re.compile(r"^(?:[-_\w][-_\w/]*[-_\w]+/)?[-_\w]+?-v\d+$")
 _MINARI_ENV_LOCK = threading.Lock()
 
 
-# ====================================================================== public types
-@dataclass(frozen=True)
-class DemonstrationInfo:
-    """What an agent may know about its demonstrations: nothing that reveals the reward.
-
-    No task, weights, reward terms, rewards, returns or expert details beyond its kind.
-    """
-
-    dataset_id: str
-    env_id: str
-    observation_shape: tuple[int, ...]
-    observation_dtype: str
-    n_actions: int
-    expert_kind: str
-    seed: int
-    episode_seeds: tuple[int, ...]
-    """Reset seeds of the episodes the selection draws from, in order."""
-    selection: str
-    """How the data was cut: ``"transitions=N"`` or ``"trajectories=N"``."""
-    dataset_episodes: int
-    dataset_transitions: int
-    data_sha256: str
-
-
-@dataclass(frozen=True, eq=False)
-class Demonstrations:
-    """State-action demonstrations for an agent: ``N`` transitions, arrays read-only.
-
-    Transition ``i`` takes ``actions[i]`` in ``observations[i]`` and reaches
-    ``next_observations[i]``. ``episode_starts[i]`` is True at the first transition of each
-    episode and ``episode_index[i]`` is the episode's index in the dataset. ``truncations`` is
-    True at the horizon, and also at the last transition of an episode cut short by
-    ``transitions=N``. There are deliberately no rewards, reward features or task here.
-    """
-
-    observations: np.ndarray
-    """``(N, *obs_shape)`` in the observation dtype."""
-    actions: np.ndarray
-    """``(N,)`` int64."""
-    next_observations: np.ndarray
-    """``(N, *obs_shape)``."""
-    terminations: np.ndarray
-    """``(N,)`` bool."""
-    truncations: np.ndarray
-    """``(N,)`` bool."""
-    episode_starts: np.ndarray
-    """``(N,)`` bool."""
-    episode_index: np.ndarray
-    """``(N,)`` int64."""
-    info: DemonstrationInfo
-
-    def __len__(self) -> int:
-        """The number of transitions ``N``."""
-        return len(self.actions)
-
-    @property
-    def n_episodes(self) -> int:
-        """How many (possibly cut) episodes the transitions come from."""
-        return int(self.episode_starts.sum())
-
-
-@dataclass(frozen=True, eq=False)
-class EvaluationData:
-    """The reward side of a dataset, for metrics. **Never hand this to an agent.**
-
-    The rows match :class:`Demonstrations` loaded with the same ``transitions`` /
-    ``trajectories``.
-    """
-
-    dataset_id: str
-    task: Task
-    reward_terms: tuple[str, ...]
-    rewards: np.ndarray
-    """``(N,)`` float64."""
-    reward_features: np.ndarray
-    """``(N, d)`` float64, columns in ``reward_terms`` order."""
-    episode_index: np.ndarray
-    """``(N,)`` int64."""
-    episode_returns: np.ndarray
-    """``(E,)`` float64: the sum of the selected rewards of each selected episode."""
-    record: dict
-    """The dataset's full basis-bench record (metadata)."""
-
-    def __len__(self) -> int:
-        return len(self.rewards)
-
-
-# ====================================================================== paths and ids
+# ---------------------------------------------------------------------- paths and ids
 def dataset_root(root: str | os.PathLike | None = None) -> Path:
     """The datasets root: ``root``, else ``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``,
     made absolute (Minari joins a relative data path onto itself)."""
@@ -232,7 +142,7 @@ def default_dataset_id(env_id: str, task: TaskSpec, expert: Mapping, seed: int) 
     task_part = task.name.replace("/", "")
     suite_task = space.tasks.get(task.name)
     if suite_task is None or (suite_task.weights, suite_task.params) != (task.weights, task.params):
-        task_part += "-" + _sha256_json(task.to_dict())[:8]
+        task_part += "-" + sha256_json(task.to_dict())[:8]
     parts = [env, task_part, str(expert["kind"])]
     if "temperature" in expert:
         parts.append(_temperature_tag(expert["temperature"]))
@@ -259,7 +169,7 @@ def list_datasets(root: str | os.PathLike | None = None) -> list[str]:
     return sorted(found)
 
 
-# ====================================================================== checksums
+# ---------------------------------------------------------------------- checksums
 def data_sha256(episodes: Iterable[Episode]) -> str:
     """The sha256 of the canonical arrays of ``episodes`` (see the module docstring)."""
     digest = hashlib.sha256(b"basis-bench demonstrations v1\n")
@@ -280,24 +190,11 @@ def data_sha256(episodes: Iterable[Episode]) -> str:
     return digest.hexdigest()
 
 
-def _file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as file:
-        for block in iter(lambda: file.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-def _sha256_json(value) -> str:
-    text = json.dumps(value, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
 def _record_sha256(record: Mapping) -> str:
-    return _sha256_json({k: v for k, v in record.items() if k != "checksum"})
+    return sha256_json({k: v for k, v in record.items() if k != "checksum"})
 
 
-# ====================================================================== writing
+# ---------------------------------------------------------------------- writing
 def write_dataset(
     episodes: Sequence[Episode],
     *,
@@ -520,7 +417,7 @@ def _file_entries(dataset_dir: Path) -> dict[str, dict]:
     for path in sorted((dataset_dir / _DATA_DIR).rglob("*")):
         if path.is_file() and path.name != _METADATA_FILE:
             relative = path.relative_to(dataset_dir).as_posix()
-            entries[relative] = {"bytes": path.stat().st_size, "sha256": _file_sha256(path)}
+            entries[relative] = {"bytes": path.stat().st_size, "sha256": sha256_file(path)}
     return entries
 
 
@@ -571,10 +468,10 @@ def _ensure_namespace_metadata(base: Path, dataset_id: str) -> None:
                 json.dump(content, file)
 
 
-# ====================================================================== reading
+# ---------------------------------------------------------------------- reading
 @dataclass(frozen=True, eq=False)
-class _Stored:
-    """A dataset read from disk and verified."""
+class StoredDataset:
+    """A dataset read from disk and verified: its folder, record and episodes."""
 
     dataset_id: str
     path: Path
@@ -596,7 +493,13 @@ def _check_id(dataset_id: str) -> None:
         )
 
 
-def _dataset_dir(dataset_id: str, root) -> Path:
+def dataset_dir(dataset_id: str, root) -> Path:
+    """The folder of ``dataset_id`` under the root.
+
+    Raises:
+        DatasetError: a malformed id or one of an earlier version.
+        DatasetNotFoundError: no such dataset (the message lists those there are).
+    """
     _check_id(dataset_id)
     base = dataset_root(root)
     path = base / dataset_id
@@ -612,7 +515,7 @@ def _dataset_dir(dataset_id: str, root) -> Path:
     return path
 
 
-def _read_record(dataset_id: str, path: Path, verify: bool = True) -> dict:
+def read_record(dataset_id: str, path: Path, verify: bool = True) -> dict:
     """The record from ``metadata.json``, with its own checksum verified if ``verify``."""
     metadata_file = path / _DATA_DIR / _METADATA_FILE
     if not metadata_file.is_file():
@@ -676,7 +579,7 @@ def _verify_files(dataset_id: str, path: Path, record: dict) -> None:
                 f"dataset {dataset_id!r} was modified: {file} is {size} bytes, its record says "
                 f"{entry['bytes']}"
             )
-        digest = _file_sha256(file)
+        digest = sha256_file(file)
         if digest != entry["sha256"]:
             raise DatasetIntegrityError(
                 f"checksum mismatch for dataset {dataset_id!r}: {file} has sha256 {digest}, "
@@ -721,10 +624,17 @@ def _read_episodes(dataset_id: str, path: Path, record: dict) -> list[Episode]:
     return episodes
 
 
-def _load(dataset_id: str, root, env_id=None, observation_shape=None) -> _Stored:
-    """Find, verify (record, files, data) and read a dataset."""
-    path = _dataset_dir(dataset_id, root)
-    record = _read_record(dataset_id, path)
+def read_stored(dataset_id: str, root, env_id=None, observation_shape=None) -> StoredDataset:
+    """Find, verify (record, files, data) and read a dataset.
+
+    Raises:
+        DatasetNotFoundError: no such dataset under the root.
+        DatasetIntegrityError: the dataset is truncated, corrupted or fails a checksum.
+        DatasetError: a malformed id, not a basis-bench dataset, another env or observation
+            shape than asked.
+    """
+    path = dataset_dir(dataset_id, root)
+    record = read_record(dataset_id, path)
     _check_request(dataset_id, record, env_id, observation_shape)
     _verify_files(dataset_id, path, record)
     episodes = _read_episodes(dataset_id, path, record)
@@ -734,208 +644,4 @@ def _load(dataset_id: str, root, env_id=None, observation_shape=None) -> _Stored
             f"checksum mismatch for dataset {dataset_id!r}: the arrays read from {path} have "
             f"sha256 {digest}, its record says {record['checksum']['data_sha256']}"
         )
-    return _Stored(dataset_id, path, record, episodes)
-
-
-def _selection(
-    stored: _Stored, transitions: int | None, trajectories: int | None, required: bool
-) -> tuple[list[tuple[int, int]], str]:
-    """``[(episode index, steps kept), ...]`` for the first N transitions or trajectories."""
-    record, dataset_id = stored.record, stored.dataset_id
-    holds = (
-        f"dataset {dataset_id!r} holds {record['transitions']} transitions in "
-        f"{record['episodes']} trajectories"
-    )
-    if transitions is not None and trajectories is not None:
-        raise DatasetError(f"give transitions=N or trajectories=N, not both ({holds})")
-    if transitions is None and trajectories is None:
-        if required:
-            raise DatasetError(
-                f"give how much to load: transitions=N (the first N state-action pairs) or "
-                f"trajectories=N (the first N whole episodes); {holds}"
-            )
-        trajectories = record["episodes"]
-    lengths = [len(episode) for episode in stored.episodes]
-    unit, amount, available = (
-        ("transitions", transitions, sum(lengths))
-        if transitions is not None
-        else ("trajectories", trajectories, len(lengths))
-    )
-    if not isinstance(amount, int | np.integer) or isinstance(amount, bool) or amount < 1:
-        raise DatasetError(f"{unit} must be a positive integer, got {amount!r}")
-    if amount > available:
-        raise DatasetError(f"{unit}={amount} asked for, but {holds}")
-    if unit == "trajectories":
-        return [(i, lengths[i]) for i in range(amount)], f"trajectories={amount}"
-    chosen, left = [], int(amount)
-    for i, length in enumerate(lengths):
-        chosen.append((i, min(length, left)))
-        left -= chosen[-1][1]
-        if left == 0:
-            break
-    return chosen, f"transitions={amount}"
-
-
-def _frozen(array: np.ndarray) -> np.ndarray:
-    array = np.ascontiguousarray(array)
-    array.setflags(write=False)
-    return array
-
-
-# ====================================================================== loaders
-def load_demonstrations(
-    dataset_id: str,
-    *,
-    root: str | os.PathLike | None = None,
-    env_id: str | None = None,
-    observation_shape: Sequence[int] | None = None,
-    transitions: int | None = None,
-    trajectories: int | None = None,
-) -> Demonstrations:
-    """Load demonstrations for an agent: observations and actions, never rewards or the task.
-
-    Verifies the dataset's checksums first. Give exactly one amount:
-
-    * ``transitions=N``: the first ``N`` state-action pairs, in episode order (the paper counts
-      these). The last episode may be cut; its last kept transition is then marked
-      ``truncations=True`` (a time-limit-like cut, not a termination).
-    * ``trajectories=N``: the first ``N`` whole episodes.
-
-    Arguments:
-        dataset_id: the Minari id, e.g. ``"basis-bench/fruit-test-planner-greedy-s0-v1"``.
-        root: the datasets root (see :func:`dataset_root`).
-        env_id: if given, the dataset must be of this environment.
-        observation_shape: if given, the dataset's observations must have this shape.
-
-    Raises:
-        DatasetNotFoundError: no such dataset under the root (the message lists those there are).
-        DatasetIntegrityError: the dataset is truncated, corrupted or fails a checksum.
-        DatasetError: another env or observation shape, both or neither amount, a non-positive
-            amount or more than the dataset holds, a malformed id.
-    """
-    stored = _load(dataset_id, root, env_id, observation_shape)
-    chosen, selection = _selection(stored, transitions, trajectories, required=True)
-    parts = {name: [] for name in ("obs", "next", "actions", "term", "trunc", "index")}
-    for index, kept in chosen:
-        episode = stored.episodes[index]
-        truncations = episode.truncations[:kept].copy()
-        truncations[-1] |= kept < len(episode)  # mark a cut episode as truncated
-        parts["obs"].append(episode.observations[:kept])
-        parts["next"].append(episode.observations[1 : kept + 1])
-        parts["actions"].append(episode.actions[:kept])
-        parts["term"].append(episode.terminations[:kept])
-        parts["trunc"].append(truncations)
-        parts["index"].append(np.full(kept, index, dtype=np.int64))
-    starts = np.zeros(sum(kept for _, kept in chosen), dtype=bool)
-    starts[np.cumsum([0] + [kept for _, kept in chosen[:-1]])] = True
-    record = stored.record
-    info = DemonstrationInfo(
-        dataset_id=dataset_id,
-        env_id=record["env_id"],
-        observation_shape=tuple(record["observation_shape"]),
-        observation_dtype=record["observation_dtype"],
-        n_actions=record["n_actions"],
-        expert_kind=record["expert"]["kind"],
-        seed=record["seed"],
-        episode_seeds=tuple(record["episode_seeds"][index] for index, _ in chosen),
-        selection=selection,
-        dataset_episodes=record["episodes"],
-        dataset_transitions=record["transitions"],
-        data_sha256=record["checksum"]["data_sha256"],
-    )
-    return Demonstrations(
-        observations=_frozen(np.concatenate(parts["obs"])),
-        actions=_frozen(np.concatenate(parts["actions"]).astype(np.int64)),
-        next_observations=_frozen(np.concatenate(parts["next"])),
-        terminations=_frozen(np.concatenate(parts["term"])),
-        truncations=_frozen(np.concatenate(parts["trunc"])),
-        episode_starts=_frozen(starts),
-        episode_index=_frozen(np.concatenate(parts["index"])),
-        info=info,
-    )
-
-
-def load_evaluation_data(
-    dataset_id: str,
-    *,
-    root: str | os.PathLike | None = None,
-    env_id: str | None = None,
-    transitions: int | None = None,
-    trajectories: int | None = None,
-) -> EvaluationData:
-    """Load the reward side of a dataset for metrics. **Never give the result to an agent.**
-
-    Rewards, reward features and the task, verified like :func:`load_demonstrations`. With
-    ``transitions`` or ``trajectories`` the rows are those :func:`load_demonstrations` returns
-    for the same amount; with neither, the whole dataset.
-
-    Raises: as :func:`load_demonstrations`; also :class:`ValueError` if the recorded task is
-    no longer valid for the environment.
-    """
-    stored = _load(dataset_id, root, env_id)
-    chosen, _ = _selection(stored, transitions, trajectories, required=False)
-    record = stored.record
-    task = task_space(record["env_id"]).task(record["task"])
-    rewards = [stored.episodes[i].rewards[:kept] for i, kept in chosen]
-    return EvaluationData(
-        dataset_id=dataset_id,
-        task=task,
-        reward_terms=tuple(record["reward_terms"]),
-        rewards=_frozen(np.concatenate(rewards)),
-        reward_features=_frozen(
-            np.concatenate([stored.episodes[i].reward_features[:kept] for i, kept in chosen])
-        ),
-        episode_index=_frozen(
-            np.concatenate([np.full(kept, i, dtype=np.int64) for i, kept in chosen])
-        ),
-        episode_returns=_frozen(np.array([r.sum() for r in rewards], dtype=np.float64)),
-        record=record,
-    )
-
-
-def describe_dataset(dataset_id: str, root: str | os.PathLike | None = None) -> dict:
-    """What a dataset holds, where it came from, its checksum and whether it verifies.
-
-    For ``basis-bench demos show``. Integrity problems do not raise: they are reported as
-    ``checksum["verified"] = False`` with the reason in ``checksum["problem"]``.
-
-    Raises:
-        DatasetNotFoundError: no such dataset.
-        DatasetError: the dataset is not a basis-bench dataset or its metadata is unreadable.
-    """
-    path = _dataset_dir(dataset_id, root)
-    record = _read_record(dataset_id, path, verify=False)  # shown even if it fails to verify
-    problem = None
-    try:
-        _load(dataset_id, root)
-    except DatasetIntegrityError as error:
-        problem = str(error)
-    lengths = record["episode_lengths"]
-    return {
-        "dataset_id": dataset_id,
-        "path": str(path),
-        "env_id": record["env_id"],
-        "task": record["task"],
-        "reward_terms": record["reward_terms"],
-        "expert": record["expert"],
-        "seed": record["seed"],
-        "seed_stream": record["seed_stream"],
-        "episode_seeds": record["episode_seeds"],
-        "episodes": record["episodes"],
-        "transitions": record["transitions"],
-        "episode_length": {"min": min(lengths), "max": max(lengths)},
-        "observation_space": {
-            "shape": record["observation_shape"],
-            "dtype": record["observation_dtype"],
-        },
-        "action_space": {"n": record["n_actions"]},
-        "returns": record["returns"],
-        "versions": record["versions"],
-        "created": record["created"],
-        "checksum": {
-            "data_sha256": record["checksum"]["data_sha256"],
-            "files": record["checksum"]["files"],
-            "verified": problem is None,
-            "problem": problem,
-        },
-    }
+    return StoredDataset(dataset_id, path, record, episodes)

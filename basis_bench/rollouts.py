@@ -1,0 +1,376 @@
+"""Episodes, the seed of every environment reset, and the one loop that rolls a policy out.
+
+An :class:`Episode` is a whole, seeded episode of a policy. :func:`rollout` is the only place
+that steps a policy through an env; :func:`run_episodes` runs it over a list of reset seeds,
+here or in worker processes. Demonstrations (:mod:`basis_bench.demos`), references and
+evaluation (:mod:`basis_bench.harness`) and the expert report (:mod:`basis_bench.experts`) all
+use them, so an episode is the same function of its seed wherever it is rolled out.
+
+**The seed map.** Every seed an environment is reset with comes from this module. For a run seed
+``s`` (the sweep's seed, ``0 <= s < RUN_SEEDS``) the streams are pairwise disjoint (checked in
+``tests/test_rollouts.py``) and all below ``2**32``:
+
+=====================  =================================  =================================
+stream                 reset seeds of run ``s``           used for
+=====================  =================================  =================================
+demo                   ``s * 10**6 + i``                  the test task's demonstrations
+                       (``i < 500_000``)                  (:func:`episode_seed` ``"demo"``)
+eval                   ``s * 10**6 + 500_000 + i``        evaluation episodes, references,
+                       (``i < 500_000``)                  held-out transitions, the expert
+                                                          report (``"eval"``)
+pre-training env       ``10**9 + s * 10**4 + j``          the pre-training suite's envs
+                       (``j < 5_000``)                    (:func:`pretraining_env_seed`)
+IRL env                ``10**9 + s * 10**4 + 5_000 + j``  the IRL problem's envs
+                       (``j < 5_000``)                    (:func:`irl_env_seed`)
+pre-training-task      ``(3000 + s) * 10**6 + i``         mt-irl's demonstrations of the
+demonstrations         (``i < 500_000``)                  pre-training tasks: the demo stream
+                                                          of :func:`pretraining_demo_seed`
+=====================  =================================  =================================
+
+So for ``s < 1000``: demo and eval seeds lie in ``[0, 10**9)``, the env streams of agents in
+``[10**9, 1.01 * 10**9)``, the pre-training-task demonstrations in ``[3 * 10**9, 4 * 10**9)``.
+An env stream's ``j`` is the index of a vector env's sub-env (``reset(seed=x)`` seeds sub-env
+``j`` with ``x + j``); later resets follow the env's own generator.
+
+The policy acting in an episode draws from :func:`policy_rng` of the episode's reset seed,
+``numpy.random.default_rng([episode seed, POLICY_STREAM])``, a stream the env (seeded with the
+episode seed alone) never shares. Each episode is a function of its own seed only, so the first
+``n`` episodes of a stream are the same whatever its length and however many processes roll
+them out.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import gymnasium as gym
+import numpy as np
+
+from basis_bench.tasks import TaskSpec
+
+__all__ = [
+    "EPISODES_PER_STREAM",
+    "ENV_STREAM_WIDTH",
+    "PRETRAINING_DEMO_SEED_OFFSET",
+    "PRETRAINING_SEED_BASE",
+    "POLICY_STREAM",
+    "RUN_SEEDS",
+    "SEED_KINDS",
+    "STREAM_OFFSET",
+    "Episode",
+    "Policy",
+    "as_callable",
+    "episode_seed",
+    "episode_seeds",
+    "irl_env_seed",
+    "policy_rng",
+    "pretraining_demo_seed",
+    "pretraining_env_seed",
+    "rollout",
+    "run_episodes",
+    "start_episode",
+]
+
+# ---------------------------------------------------------------------- seed streams
+SEED_KINDS = ("demo", "eval")
+"""The episode seed streams: ``"demo"`` for demonstrations, ``"eval"`` for evaluation."""
+
+EPISODES_PER_STREAM = 500_000
+"""The most episodes one (kind, seed) stream holds."""
+
+STREAM_OFFSET = {"demo": 0, "eval": EPISODES_PER_STREAM}
+"""Where each kind's episode seeds start within a seed's block of ``2 * EPISODES_PER_STREAM``."""
+
+POLICY_STREAM = 0x706F6C69  # "poli": keeps the policy's generator apart from the env's
+"""Second entropy word of the policy generator, see :func:`policy_rng`."""
+
+RUN_SEEDS = 1_000
+"""The run seeds ``0 .. RUN_SEEDS - 1`` for which every stream of the seed map is disjoint."""
+
+PRETRAINING_SEED_BASE = 1_000_000_000
+"""The first env seed of the agents' streams (above every demo and eval seed of a run seed
+below :data:`RUN_SEEDS`)."""
+
+ENV_STREAM_WIDTH = 5_000
+"""Env seeds of one agent stream (pre-training or IRL) of one run seed."""
+
+PRETRAINING_DEMO_SEED_OFFSET = 3_000
+"""mt-irl's pre-training-task demonstrations of run ``s`` are the demo stream of collection
+seed ``3000 + s``, whose episode seeds lie above every other stream's (see the seed map)."""
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool)
+
+
+def _check_seed(seed) -> int:
+    if not _is_int(seed) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    return int(seed)
+
+
+def episode_seed(kind: str, seed: int, index: int) -> int:
+    """The reset seed of episode ``index`` of stream ``kind`` (``"demo"`` or ``"eval"``).
+
+    ``seed * 1_000_000 + STREAM_OFFSET[kind] + index``; see the module docstring.
+
+    Raises:
+        ValueError: for an unknown kind, a negative or non-integer seed, or an index outside
+            ``[0, EPISODES_PER_STREAM)``.
+    """
+    if kind not in STREAM_OFFSET:
+        raise ValueError(f"unknown seed stream {kind!r}; valid: {', '.join(SEED_KINDS)}")
+    seed = _check_seed(seed)
+    if not _is_int(index) or not 0 <= index < EPISODES_PER_STREAM:
+        raise ValueError(
+            f"episode index {index!r} is out of range; a seed stream holds episodes "
+            f"0 to {EPISODES_PER_STREAM - 1}"
+        )
+    return seed * 2 * EPISODES_PER_STREAM + STREAM_OFFSET[kind] + int(index)
+
+
+def episode_seeds(kind: str, seed: int, n: int) -> list[int]:
+    """The reset seeds of the first ``n`` episodes of stream ``kind`` with ``seed``."""
+    if not _is_int(n) or not 0 <= n <= EPISODES_PER_STREAM:
+        raise ValueError(f"n must be an integer in [0, {EPISODES_PER_STREAM}], got {n!r}")
+    return [episode_seed(kind, seed, i) for i in range(n)]
+
+
+def policy_rng(episode_seed: int) -> np.random.Generator:
+    """The policy's generator for the episode that resets with ``episode_seed``."""
+    return np.random.default_rng([episode_seed, POLICY_STREAM])
+
+
+def pretraining_env_seed(seed: int) -> int:
+    """The reset seed of run ``seed``'s pre-training envs: ``1_000_000_000 + seed * 10_000``."""
+    return PRETRAINING_SEED_BASE + _check_seed(seed) * 2 * ENV_STREAM_WIDTH
+
+
+def irl_env_seed(seed: int) -> int:
+    """The reset seed of run ``seed``'s IRL-problem envs: ``pretraining_env_seed(seed) + 5_000``."""
+    return pretraining_env_seed(seed) + ENV_STREAM_WIDTH
+
+
+def pretraining_demo_seed(seed: int) -> int:
+    """The collection seed of run ``seed``'s pre-training-task demonstrations (mt-irl's):
+    ``3000 + seed``; their episodes are that seed's ``"demo"`` stream."""
+    return PRETRAINING_DEMO_SEED_OFFSET + _check_seed(seed)
+
+
+# ---------------------------------------------------------------------- policies
+@runtime_checkable
+class _Actor(Protocol):
+    def act(self, obs: np.ndarray, rng: np.random.Generator) -> int: ...
+
+
+Policy = Callable[[np.ndarray, np.random.Generator], int] | _Actor
+"""A callable ``policy(obs, rng) -> action`` or an object with ``act(obs, rng) -> action``."""
+
+
+def as_callable(policy: Policy) -> Callable[[np.ndarray, np.random.Generator], int]:
+    """``policy.act`` of a policy object, or the callable policy itself."""
+    if isinstance(policy, _Actor):
+        return policy.act
+    if callable(policy):
+        return policy
+    raise ValueError(
+        f"policy must be a callable policy(obs, rng) or have a method act(obs, rng), "
+        f"got {type(policy).__name__}"
+    )
+
+
+def start_episode(act, env: gym.Env) -> None:
+    """Call ``start_episode(env)`` on the policy behind ``act`` if it has one: a planning expert
+    simulates ahead in a copy of the env it acts in. Called after each reset."""
+    planner = getattr(act, "__self__", None)
+    if hasattr(planner, "start_episode"):
+        planner.start_episode(env)
+
+
+def _check_action(action, n_actions: int) -> int:
+    value = np.asarray(action)
+    if value.ndim != 0 or value.dtype.kind not in "iu" or not 0 <= int(value) < n_actions:
+        raise ValueError(
+            f"the policy returned action {action!r}; expected an integer in [0, {n_actions - 1}]"
+        )
+    return int(value)
+
+
+# ---------------------------------------------------------------------- episodes
+_ARRAY_FIELDS = (
+    "observations",
+    "actions",
+    "rewards",
+    "reward_features",
+    "terminations",
+    "truncations",
+)
+
+
+@dataclass(frozen=True, eq=False)
+class Episode:
+    """One whole episode, imitation-style: ``T`` steps and ``T + 1`` observations.
+
+    Step ``t`` takes ``actions[t]`` in ``observations[t]``, reaches ``observations[t + 1]`` and
+    earns ``rewards[t] = task weights . reward_features[t]``. The arrays are read-only copies of
+    the ones given.
+
+    Attributes:
+        observations: ``(T + 1, *obs_shape)``, in the observation space's dtype.
+        actions: ``(T,)`` int64.
+        rewards: ``(T,)`` float64.
+        reward_features: ``(T, d)`` float64, one column per reward term.
+        terminations: ``(T,)`` bool (always False in basis-bench's envs).
+        truncations: ``(T,)`` bool (True on the last step, at the horizon).
+        seed: the seed the environment was reset with.
+        step_info: ``{key: (T,) array}``, ``info[key]`` of each step for the keys a rollout was
+            asked to log (``log_info``) and the env reported at every step; not stored in
+            datasets.
+    """
+
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    reward_features: np.ndarray
+    terminations: np.ndarray
+    truncations: np.ndarray
+    seed: int
+    step_info: Mapping[str, np.ndarray] = field(default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        for name in _ARRAY_FIELDS:  # private read-only copies: the record cannot change later
+            array = np.array(getattr(self, name))
+            array.setflags(write=False)
+            object.__setattr__(self, name, array)
+        steps = len(self.actions)
+        expected = {
+            "observations": steps + 1,
+            "rewards": steps,
+            "reward_features": steps,
+            "terminations": steps,
+            "truncations": steps,
+        }
+        for name, length in expected.items():
+            if len(getattr(self, name)) != length:
+                raise ValueError(
+                    f"episode arrays disagree: {name} has {len(getattr(self, name))} rows, "
+                    f"expected {length} for {steps} actions"
+                )
+        if steps == 0:
+            raise ValueError("an episode must hold at least one step")
+        if np.ndim(self.reward_features) != 2:
+            raise ValueError(
+                f"reward_features must have shape (T, d), got {np.shape(self.reward_features)}"
+            )
+        logged = {}
+        for key, values in self.step_info.items():
+            array = np.array(values)
+            array.setflags(write=False)
+            if len(array) != steps:
+                raise ValueError(f"step_info[{key!r}] has {len(array)} rows, expected {steps}")
+            logged[key] = array
+        object.__setattr__(self, "step_info", logged)
+
+    def __len__(self) -> int:
+        """The number of steps (transitions) ``T``."""
+        return len(self.actions)
+
+    @property
+    def total_return(self) -> float:
+        """The undiscounted return, the sum of ``rewards``."""
+        return float(self.rewards.sum())
+
+
+# ---------------------------------------------------------------------- the loop
+def rollout(env: gym.Env, policy: Policy, seed: int, *, log_info: Sequence[str] = ()) -> Episode:
+    """One whole episode of ``policy`` in ``env``, reset with ``seed``.
+
+    The policy acts with :func:`policy_rng` ``(seed)`` and, if it has ``start_episode(env)``, is
+    told of each reset. ``log_info`` names ``info`` keys to log at each step into
+    :attr:`Episode.step_info` (where the env reports them at every step; e.g. ``"lane"``).
+
+    Raises:
+        ValueError: the policy returned something other than an integer action of the env.
+    """
+    act = as_callable(policy)
+    obs, _ = env.reset(seed=seed)
+    start_episode(act, env)
+    rng = policy_rng(seed)
+    observations, actions, rewards, features, terminations, truncations = [obs], [], [], [], [], []
+    logged: dict[str, list] = {key: [] for key in log_info}
+    n_actions = env.action_space.n
+    while True:
+        action = _check_action(act(obs, rng), n_actions)
+        obs, reward, terminated, truncated, info = env.step(action)
+        observations.append(obs)
+        actions.append(action)
+        rewards.append(reward)
+        features.append(info["reward_features"])
+        terminations.append(terminated)
+        truncations.append(truncated)
+        for key, values in logged.items():
+            if key in info:
+                values.append(info[key])
+        if terminated or truncated:
+            break
+    return Episode(
+        observations=np.asarray(observations, dtype=env.observation_space.dtype),
+        actions=np.asarray(actions, dtype=np.int64),
+        rewards=np.asarray(rewards, dtype=np.float64),
+        reward_features=np.asarray(features, dtype=np.float64).reshape(len(actions), -1),
+        terminations=np.asarray(terminations, dtype=bool),
+        truncations=np.asarray(truncations, dtype=bool),
+        seed=seed,
+        step_info={k: np.asarray(v) for k, v in logged.items() if len(v) == len(actions)},
+    )
+
+
+def run_episodes(
+    env_id: str,
+    task: TaskSpec,
+    policy: Policy,
+    seeds: Sequence[int],
+    *,
+    workers: int = 1,
+    env: gym.Env | None = None,
+    log_info: Sequence[str] = (),
+) -> Iterator[Episode]:
+    """Episodes of ``policy`` in ``gym.make(env_id, task=task)`` reset with ``seeds``, in order.
+
+    With ``workers > 1`` (and two seeds or more) they are rolled out in that many spawned
+    processes, each with one env reused across its episodes; the policy must be picklable. Each
+    episode depends on its seed only, so the episodes are the same whatever ``workers``.
+    ``env``: an env of ``env_id`` and ``task`` to roll out in here (not closed); default: one is
+    made and closed.
+    """
+    act = as_callable(policy)
+    seeds = list(seeds)
+    if workers > 1 and len(seeds) >= 2:
+        context = multiprocessing.get_context("spawn")  # fork is unsafe with torch's threads
+        with ProcessPoolExecutor(workers, mp_context=context) as pool:
+            jobs = [(env_id, task, act, s, tuple(log_info)) for s in seeds]
+            yield from pool.map(_rollout_in_worker, jobs)
+        return
+    own = env is None
+    env = gym.make(env_id, task=task) if own else env
+    try:
+        for s in seeds:
+            yield rollout(env, act, s, log_info=log_info)
+    finally:
+        if own:
+            env.close()
+
+
+def _rollout_in_worker(job) -> Episode:
+    env_id, task, act, seed, log_info = job
+    global _WORKER_ENV
+    if _WORKER_ENV is None or _WORKER_ENV[0] != (env_id, task):
+        _WORKER_ENV = ((env_id, task), gym.make(env_id, task=task))
+    return rollout(_WORKER_ENV[1], act, seed, log_info=log_info)
+
+
+_WORKER_ENV = None  # one env per worker process, reused across its episodes

@@ -1,0 +1,128 @@
+"""Episodes, the seed map and the one rollout loop (:mod:`basis_bench.rollouts`)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from basis_bench.rollouts import (
+    ENV_STREAM_WIDTH,
+    EPISODES_PER_STREAM,
+    RUN_SEEDS,
+    episode_seed,
+    irl_env_seed,
+    pretraining_demo_seed,
+    pretraining_env_seed,
+    rollout,
+    run_episodes,
+)
+
+FRUIT = "BasisFruit-v1"
+
+
+def random_policy(obs, rng):
+    return int(rng.integers(4))
+
+
+def _streams(seed: int) -> dict[str, tuple[int, int]]:
+    """``{stream: (first, last)}`` reset seeds of run ``seed``, as in the module's seed map."""
+    demo = pretraining_demo_seed(seed)
+    return {
+        "demo": (
+            episode_seed("demo", seed, 0),
+            episode_seed("demo", seed, EPISODES_PER_STREAM - 1),
+        ),
+        "eval": (
+            episode_seed("eval", seed, 0),
+            episode_seed("eval", seed, EPISODES_PER_STREAM - 1),
+        ),
+        "pretraining env": (
+            pretraining_env_seed(seed),
+            pretraining_env_seed(seed) + ENV_STREAM_WIDTH - 1,
+        ),
+        "irl env": (irl_env_seed(seed), irl_env_seed(seed) + ENV_STREAM_WIDTH - 1),
+        "pretraining-task demos": (
+            episode_seed("demo", demo, 0),
+            episode_seed("demo", demo, EPISODES_PER_STREAM - 1),
+        ),
+    }
+
+
+def test_every_stream_of_every_run_seed_is_disjoint():
+    intervals = sorted(
+        (first, last, f"{name} of seed {seed}")
+        for seed in range(RUN_SEEDS)
+        for name, (first, last) in _streams(seed).items()
+    )
+    assert len(intervals) == 5 * RUN_SEEDS
+    for (_, last, name), (first, _, other) in zip(intervals, intervals[1:]):
+        assert last < first, f"{name} overlaps {other}"
+    assert intervals[0][0] >= 0 and intervals[-1][1] < 2**32  # valid reset seeds everywhere
+
+
+def test_the_seed_map_values():
+    assert pretraining_env_seed(0) == 1_000_000_000 and pretraining_env_seed(7) == 1_000_070_000
+    assert irl_env_seed(7) == pretraining_env_seed(7) + 5_000
+    assert pretraining_demo_seed(2) == 3_002
+    assert episode_seed("demo", pretraining_demo_seed(0), 0) != pretraining_env_seed(0)
+    with pytest.raises(ValueError, match="non-negative integer"):
+        pretraining_env_seed(-1)
+
+
+def test_the_agents_streams_are_the_protocols():
+    """The pre-training and IRL env seeds the agents' protocol uses today are these."""
+    from basis_bench.agents.protocol import make_pretraining_suite
+
+    for seed in (0, 3, 999):
+        assert make_pretraining_suite(FRUIT, 0, seed).seed == pretraining_env_seed(seed)
+
+
+def test_an_episode_is_a_function_of_its_seed():
+    env = gym.make(FRUIT, task="test")
+    try:
+        one = rollout(env, random_policy, 12)
+        rollout(env, random_policy, 13)
+        again = rollout(env, random_policy, 12)
+    finally:
+        env.close()
+    assert one.seed == 12 and len(one) == len(one.rewards) == len(one.observations) - 1
+    for name in ("observations", "actions", "rewards", "reward_features", "truncations"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(again, name))
+    assert not one.actions.flags.writeable
+
+
+def test_log_info_records_the_keys_reported_at_every_step():
+    env = gym.make(FRUIT, task="test")
+    try:
+        episode = rollout(env, random_policy, 0, log_info=("reward_features", "no such key"))
+    finally:
+        env.close()
+    assert set(episode.step_info) == {"reward_features"}
+    np.testing.assert_array_equal(episode.step_info["reward_features"], episode.reward_features)
+
+
+def test_the_harness_and_the_collection_roll_out_the_same_episodes():
+    """One loop: evaluation rollouts (harness) and eval-stream collections (demos) agree."""
+    from basis_bench.demos import collect_episodes, data_sha256
+    from basis_bench.harness.data import rollouts
+
+    evaluated = rollouts(FRUIT, "test", random_policy, 3, 2)
+    collected = collect_episodes(
+        FRUIT, "test", random_policy, episodes=2, seed=3, kind="eval", progress=False
+    )
+    assert data_sha256(evaluated.episodes) == data_sha256(collected)
+    assert evaluated.lanes is None  # Fruit reports no lane
+    listed = list(run_episodes(FRUIT, "test", random_policy, [e.seed for e in collected]))
+    assert data_sha256(listed) == data_sha256(collected)
+
+
+def test_an_invalid_action_is_refused():
+    env = gym.make(FRUIT, task="test")
+    try:
+        with pytest.raises(ValueError, match=r"action 4; expected an integer in \[0, 3\]"):
+            rollout(env, lambda obs, rng: 4, 0)
+        with pytest.raises(ValueError, match="expected an integer"):
+            rollout(env, lambda obs, rng: 1.0, 0)
+    finally:
+        env.close()
