@@ -166,10 +166,10 @@ def weighting_report(
     """
     import numpy as np
 
-    from basis_bench.demos.collect import collect_episodes
     from basis_bench.envs import env_spaces, task_space
     from basis_bench.experts import default_temperature, load_expert, random_policy
     from basis_bench.experts.report import PolicyReturn, evaluate, paired_difference
+    from basis_bench.rollouts import episode_seeds, run_episodes
 
     space = task_space(env_id)
     if len(weights) != len(space.terms):
@@ -187,16 +187,8 @@ def weighting_report(
         if on_row is not None:
             on_row(rows[-1])
 
-    own = collect_episodes(
-        env_id,
-        task,
-        load_expert(env_id, task),
-        episodes=episodes,
-        seed=seed,
-        kind="eval",
-        progress=False,
-        workers=workers,
-    )
+    seeds = episode_seeds("eval", seed, episodes)
+    own = list(run_episodes(env_id, task, load_expert(env_id, task), seeds, workers=workers))
     add(
         f"expert {name} (T={default_temperature(env_id):g})",
         PolicyReturn("expert", tuple(float(e.total_return) for e in own)),
