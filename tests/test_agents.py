@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import functools
 import json
+import pathlib
 import types
 
 import gymnasium as gym
@@ -20,6 +22,7 @@ from basis_bench.agents import (
     AgentProtocolError,
     BudgetExceededError,
     IRLProblem,
+    PretrainingSuite,
     available_agents,
     get_agent_class,
     make_agent,
@@ -29,8 +32,9 @@ from basis_bench.agents import (
 )
 from basis_bench.agents.basis import BasisAgent, itd_loss
 from basis_bench.agents.cache import cache_path, load_state, save_state
+from basis_bench.agents.handles import irl_env_seed, pretraining_env_seed
 from basis_bench.agents.networks import FruitTrunk, make_trunk
-from basis_bench.agents.training import DemoArrays, soft_update
+from basis_bench.agents.training import DemoArrays, logged_updates, soft_update
 from basis_bench.demos import (
     EvaluationData,
     collect_episodes,
@@ -151,6 +155,15 @@ def test_expert_demonstrations_are_recorded(demo_root):
     assert suite.demonstrations_used == ({"task_index": 2, "transitions": 256, "episodes": 1},)
     with pytest.raises(ValueError, match="offers no expert demonstrations"):
         make_pretraining_suite(FRUIT, env_steps=0).expert_demonstrations(0, transitions=10)
+
+
+def test_handles_implement_the_protocol_interfaces(demo_root):
+    suite = make_pretraining_suite(FRUIT, env_steps=10, seed=3)
+    problem = make_irl_problem(FRUIT, demos_of(FRUIT, demo_root), seed=3)
+    assert isinstance(suite, PretrainingSuite) and isinstance(problem, IRLProblem)
+    assert suite.seed == pretraining_env_seed(3) and problem.seed == irl_env_seed(3)
+    with pytest.raises(TypeError):  # the protocol's handles are interfaces only
+        PretrainingSuite()
 
 
 # ====================================================================== protocol: no leaks
@@ -548,3 +561,26 @@ def test_example_agent_fits_and_acts(demo_root):
     accuracy = np.mean(agent.act_batch(demos.observations, None) == demos.actions)
     assert accuracy > 0.3
     assert isinstance(make_irl_problem(FRUIT, demos), IRLProblem)
+
+
+# ====================================================================== shared code
+def test_logged_updates_appends_window_means():
+    rows: list[dict] = []
+    with logged_updates(rows, 5, progress=False, description="t", every=2) as record:
+        for i in range(5):
+            record({"loss": float(i)}, env_steps=10 * i)
+    assert rows == [
+        {"step": 2, "env_steps": 10, "loss": 0.5},
+        {"step": 4, "env_steps": 30, "loss": 2.5},
+        {"step": 5, "env_steps": 40, "loss": 4.0},
+    ]
+
+
+def test_no_agent_module_imports_a_private_name():
+    """Shared code is public: no module of the package imports another's ``_name``."""
+    package = pathlib.Path(basis_bench.__file__).parent / "agents"
+    for path in package.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("basis_bench"):
+                private = [a.name for a in node.names if a.name.startswith("_")]
+                assert not private, f"{path.relative_to(package)} imports {private}"

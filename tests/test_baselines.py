@@ -17,7 +17,6 @@ from basis_bench.agents import (
     make_pretraining_suite,
     pretrain_or_load,
 )
-from basis_bench.agents.baselines import BASELINES
 from basis_bench.agents.baselines.losses import (
     bc_loss,
     implicit_reward,
@@ -39,6 +38,7 @@ from basis_bench.experts import load_expert, random_policy
 torch.set_num_threads(1)  # tiny networks: threads only add overhead (and share the machine)
 
 FRUIT = "BasisFruit-v1"
+BASELINES = ("bc", "iq-learn", "iql", "mt-irl")
 LN2, LN3, LN6 = math.log(2), math.log(3), math.log(6)
 
 # Tiny runs: a few updates of small batches.
@@ -314,16 +314,16 @@ def _test_source(env_id, root):
 
 # ====================================================================== registry
 def test_every_baseline_implements_the_protocol():
-    for name, path in BASELINES.items():
-        cls = check_agent_class(get_agent_class(path), name)
-        assert cls.name == name
-    assert not get_agent_class(BASELINES["bc"]).has_reward
-    assert all(get_agent_class(BASELINES[n]).has_reward for n in ("iq-learn", "iql", "mt-irl"))
+    for name in BASELINES:
+        cls = check_agent_class(get_agent_class(name), name)
+        assert cls.name == name and cls.__module__.startswith("basis_bench.agents.baselines.")
+    assert not get_agent_class("bc").has_reward
+    assert all(get_agent_class(n).has_reward for n in ("iq-learn", "iql", "mt-irl"))
 
 
 # ====================================================================== end to end
 def _run(label, env_id, demo_root, tmp_path, env_steps=0, **overrides):
-    agent = get_agent_class(BASELINES[label])(env_id, 0, {**tiny(label, env_id), **overrides})
+    agent = get_agent_class(label)(env_id, 0, {**tiny(label, env_id), **overrides})
     suite = make_pretraining_suite(
         env_id, 64, seed=0, demonstration_source=_test_source(env_id, demo_root)
     )
@@ -337,7 +337,7 @@ def _run(label, env_id, demo_root, tmp_path, env_steps=0, **overrides):
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
-@pytest.mark.parametrize("label", sorted(BASELINES))
+@pytest.mark.parametrize("label", BASELINES)
 def test_each_baseline_runs_end_to_end(label, env_id, demo_root, tmp_path):
     agent, problem, _ = _run(label, env_id, demo_root, tmp_path)
     assert problem.steps_used == 0
@@ -389,7 +389,7 @@ def test_iq_learn_reward_is_q_minus_gamma_v_next(demo_root, tmp_path):
 
 def test_bc_learns_the_demonstrated_actions(demo_root):
     demos = demos_of(FRUIT, demo_root)
-    agent = get_agent_class(BASELINES["bc"])(FRUIT, 0, {"batch_size": 64})
+    agent = get_agent_class("bc")(FRUIT, 0, {"batch_size": 64})
     agent.fit(make_irl_problem(FRUIT, demos, gradient_steps=150))
     assert agent.fit_log[-1]["bc_loss"] < agent.fit_log[0]["bc_loss"]
     greedy = agent.logits(demos.observations).argmax(1)
@@ -397,7 +397,7 @@ def test_bc_learns_the_demonstrated_actions(demo_root):
 
 
 def test_iql_trains_all_four_networks(demo_root, tmp_path):
-    agent = get_agent_class(BASELINES["iql"])(FRUIT, 0, tiny("iql", FRUIT))
+    agent = get_agent_class("iql")(FRUIT, 0, tiny("iql", FRUIT))
     agent.fit(make_irl_problem(FRUIT, demos_of(FRUIT, demo_root), gradient_steps=0))
     before = {k: [p.clone() for p in net.parameters()] for k, net in agent.nets.items()}
     agent.fit(make_irl_problem(FRUIT, demos_of(FRUIT, demo_root), gradient_steps=2))
@@ -419,7 +419,7 @@ def test_basis_pretrain_update_count_is_what_basis_makes():
 
 
 def test_mt_irl_needs_demonstrations():
-    agent = get_agent_class(BASELINES["mt-irl"])(FRUIT, 0, tiny("mt-irl", FRUIT))
+    agent = get_agent_class("mt-irl")(FRUIT, 0, tiny("mt-irl", FRUIT))
     with pytest.raises(ValueError, match="offers none"):
         agent.pretrain(make_pretraining_suite(FRUIT, 64, seed=0))
 
@@ -428,7 +428,7 @@ def test_mt_irl_needs_demonstrations():
 def test_mt_irl_pretrains_each_task_and_records_its_demonstrations(
     demo_root, tmp_path, finetune_phi
 ):
-    cls = get_agent_class(BASELINES["mt-irl"])
+    cls = get_agent_class("mt-irl")
     config = {**tiny("mt-irl", FRUIT), "pretrain_finetune_phi": finetune_phi}
     agent = cls(FRUIT, 0, config)
     untrained = agent._build(3)

@@ -1,13 +1,21 @@
-"""IRL agents behind one protocol: BASIS, its ablations, and the registry that finds them.
+"""IRL agents behind one protocol: BASIS, its ablations, the baselines and the registry.
 
-* :mod:`~basis_bench.agents.protocol`: :class:`Agent` (the base class), the harness's handles
-  :class:`PretrainingSuite` and :class:`IRLProblem`, :class:`Budgets`;
+* :mod:`~basis_bench.agents.protocol`: what an agent author reads: :class:`Agent`,
+  :class:`AgentConfig` and the interfaces of the harness's handles, :class:`PretrainingSuite`
+  and :class:`IRLProblem`;
+* :mod:`~basis_bench.agents.handles`: the harness's implementation of the handles (step
+  budgets, the env wrappers that hide the task, the seed streams), :func:`make_pretraining_suite`
+  and :func:`make_irl_problem`;
 * :mod:`~basis_bench.agents.registry`: :func:`get_agent_class` by name, entry point
   (group ``basis_bench.agents``) or ``module:Class``;
 * :mod:`~basis_bench.agents.cache`: :func:`pretrain_or_load`, the cache of pre-trained states;
-* :mod:`~basis_bench.agents.networks`: the paper's per-env trunks and heads;
-* :mod:`~basis_bench.agents.basis` (``basis``) and :mod:`~basis_bench.agents.ablations`
-  (``basis-no-sf``, ``basis-no-pretrain``); :mod:`~basis_bench.agents.example`, a one-file agent.
+* what the built-in agents share: :mod:`~basis_bench.agents.networks` (the paper's per-env
+  trunks and heads), :mod:`~basis_bench.agents.common` (env facts, checks, acting) and
+  :mod:`~basis_bench.agents.training` (replay, collectors, demonstration batches, loss logs);
+* the agents: :mod:`~basis_bench.agents.basis` (``basis``),
+  :mod:`~basis_bench.agents.ablations` (``basis-no-sf``, ``basis-no-pretrain``),
+  :mod:`~basis_bench.agents.baselines` (``bc``, ``iq-learn``, ``iql``, ``mt-irl``), and
+  :mod:`~basis_bench.agents.example`, a one-file agent.
 
 The agents' own modules load when an agent is asked for by name (``get_agent_class``).
 """
@@ -19,6 +27,7 @@ from basis_bench.agents.cache import (
     pretrain_or_load,
     save_state,
 )
+from basis_bench.agents.handles import make_irl_problem, make_pretraining_suite
 from basis_bench.agents.protocol import (
     Agent,
     AgentConfig,
@@ -26,8 +35,6 @@ from basis_bench.agents.protocol import (
     Budgets,
     IRLProblem,
     PretrainingSuite,
-    make_irl_problem,
-    make_pretraining_suite,
 )
 from basis_bench.agents.registry import (
     AGENTS,

@@ -3,13 +3,16 @@
 ``basis-no-sf`` (:class:`BasisNoSFAgent`), "no successor features (pre-train with DQN)":
 multi-task Q-learning pre-training of ``Q(s, ., k)`` on the same trunk, then behavioural cloning
 of the demonstrations on the logits ``Q(s, ., z) / T`` at IRL time. To change only the successor
-features, everything else is BASIS's: the same trunk and head shapes (the Q head outputs ``|A|``
-values instead of ``d * |A|`` features), the same exploration, replay, update rate, targets and,
-by default, the same soft Bellman target (``soft_target=False`` gives the hard max of DQN), and
-the same choice of task code ``z`` for IRL. BC alone has no reward model, so the reward this agent
-reports is the one its soft Q-function implies under the maximum-entropy model that BC fits,
-``r(s, a, s') = Q(s, a) - gamma * T * logsumexp(Q(s', .) / T)`` (inverse soft Bellman), which
-is what IQ-Learn reads off its Q-function too.
+features, everything else is BASIS's: the pre-training loop
+(:class:`~basis_bench.agents.basis.MultiTaskPretraining`: exploration, replay, update rate,
+logging), the same trunk and head shapes (the Q head outputs ``|A|`` values instead of
+``d * |A|`` features), the same targets and, by default, the same soft Bellman target
+(``soft_target=False`` gives the hard max of DQN), and the same choice of task code ``z`` for
+IRL. What differs is the network (:class:`~basis_bench.agents.networks.QNet`), its update (the
+Bellman error on ``Q`` alone: no reward loss, no ITD) and the IRL phase (BC alone). BC has no
+reward model, so the reward this agent reports is the one its soft Q-function implies under the
+maximum-entropy model that BC fits, ``r(s, a, s') = Q(s, a) - gamma * T * logsumexp(Q(s', .) /
+T)`` (inverse soft Bellman), which is what IQ-Learn reads off its Q-function too.
 
 ``basis-no-pretrain`` (:class:`BasisNoPretrainAgent`), "no pre-training (BC + successor
 features)": BASIS's IRL phase from a randomly initialised network: ``psi_e`` and ``w_e`` random,
@@ -31,27 +34,23 @@ from torch.nn import functional as F
 from basis_bench.agents.basis import (
     BasisAgent,
     BasisConfig,
-    PretrainedNetState,
+    MultiTaskPretraining,
     SuccessorFeatureNet,
-    _check_suite,
-    _n_actions,
-    _obs_spec,
-    _sample,
+)
+from basis_bench.agents.common import (
+    NoPretraining,
+    act_from_values,
+    batched,
+    check_problem,
+    n_actions,
+    resolve_gradient_steps,
+    seeded,
     soft_value,
     trunk_options,
 )
-from basis_bench.agents.networks import Head, head_spec, make_trunk, observation_tensor
-from basis_bench.agents.protocol import Agent, AgentConfig, IRLProblem, PretrainingSuite
-from basis_bench.agents.training import (
-    DemoArrays,
-    MultiTaskCollector,
-    ReplayBuffer,
-    batched,
-    linear_schedule,
-    progress_bar,
-    seeded,
-    soft_update,
-)
+from basis_bench.agents.networks import QNet
+from basis_bench.agents.protocol import Agent, AgentConfig, IRLProblem
+from basis_bench.agents.training import DemoArrays, logged_updates, soft_update
 from basis_bench.envs import task_space
 
 __all__ = ["BasisNoPretrainAgent", "BasisNoSFAgent", "NoSFConfig", "QNet"]
@@ -89,23 +88,7 @@ class NoSFConfig(AgentConfig):
     DEFAULTS_KEY: ClassVar[str] = "basis"  # per-env defaults: the env cards' agent_defaults
 
 
-class QNet(nn.Module):
-    """The paper's trunk with one task-conditioned head ``Q(s, ., k)``."""
-
-    def __init__(self, env_id: str, n_actions: int, num_tasks: int, trunk: dict | None = None):
-        super().__init__()
-        self.n_actions, self.num_tasks = n_actions, num_tasks
-        self.trunk = make_trunk(env_id, **(trunk or {}))
-        spec = head_spec(env_id)
-        self.q_head = Head(
-            self.trunk.out_features, n_actions, spec.hidden, spec.activation, task_size=num_tasks
-        )
-
-    def forward(self, obs: torch.Tensor, code: torch.Tensor) -> torch.Tensor:
-        return self.q_head(self.trunk(obs), code)
-
-
-class BasisNoSFAgent(PretrainedNetState, Agent):
+class BasisNoSFAgent(MultiTaskPretraining, Agent):
     """Multi-task (soft) DQN pre-training, then BC (see the module docstring)."""
 
     name: ClassVar[str] = "basis-no-sf"
@@ -114,73 +97,22 @@ class BasisNoSFAgent(PretrainedNetState, Agent):
 
     def __init__(self, env_id: str, seed: int, config=None):
         super().__init__(env_id, seed, config)
-        self.n_actions = _n_actions(env_id)
+        self.n_actions = n_actions(env_id)
         self.net: QNet | None = None
         self.pretrain_log: list[dict] = []
         self.fit_log: list[dict] = []
         self._irl: dict | None = None
 
+    # ------------------------------------------------------------------ pre-training
     def _build(self, num_tasks: int) -> QNet:
         with seeded(self.seed):
             return QNet(
                 self.env_id, self.n_actions, num_tasks, trunk_options(self.env_id, self.config)
             )
 
-    # ------------------------------------------------------------------ pre-training
-    def pretrain(self, suite: PretrainingSuite) -> None:
-        cfg = self.config
-        _check_suite(self, suite)
-        net = self._build(suite.num_tasks)
-        target = copy.deepcopy(net).requires_grad_(False)
-        optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
-        rng = np.random.default_rng([self.seed, 1])
-        obs_shape, obs_dtype = _obs_spec(self.env_id)
-        buffer = ReplayBuffer(
-            min(cfg.buffer_size, suite.env_steps), obs_shape, obs_dtype, seed=self.seed
-        )
-        num_envs = min(cfg.num_envs, max(suite.steps_left, 1))
-        if suite.steps_left < num_envs:
-            self.net = net
-            return
-        collector = MultiTaskCollector(suite, num_envs, buffer)
-        codes = torch.eye(suite.num_tasks)[torch.from_numpy(collector.task_index)]
-        total, updates, debt = suite.steps_left, 0, 0.0
-        self.pretrain_log, losses = [], []
-        with progress_bar(suite.progress, f"{self.name} pre-training", total, "env steps") as tick:
-            while suite.steps_left >= num_envs:
-                epsilon = linear_schedule(
-                    cfg.epsilon_start,
-                    cfg.epsilon_end,
-                    cfg.epsilon_fraction,
-                    (total - suite.steps_left) / total,
-                )
-                with torch.no_grad():
-                    actions = net(observation_tensor(collector.obs), codes).argmax(1).numpy()
-                explore = rng.random(num_envs) < epsilon
-                actions[explore] = rng.integers(0, self.n_actions, size=int(explore.sum()))
-                collector.step(actions)
-                if buffer.size >= min(cfg.learning_starts, total // 2):
-                    debt += num_envs / cfg.env_steps_per_update
-                    while debt >= 1:
-                        debt -= 1
-                        losses.append(self._update(net, target, optimizer, buffer))
-                        updates += 1
-                if losses and (updates % 250 == 0 or suite.steps_left < num_envs):
-                    self.pretrain_log.append(
-                        {
-                            "env_steps": total - suite.steps_left,
-                            "updates": updates,
-                            "epsilon": epsilon,
-                            "return": collector.recent_return(),
-                            "q_loss": float(np.mean(losses)),
-                        }
-                    )
-                    losses = []
-                tick(num_envs, ret=collector.recent_return(), eps=epsilon, updates=updates)
-        collector.close()
-        self.net, self._irl = net, None
-
-    def _update(self, net, target, optimizer, buffer) -> float:
+    def _pretrain_update(self, net, target, optimizer, buffer) -> dict[str, float]:
+        """One step on the (soft) Bellman error of ``Q(s, a, k)``: BASIS's Q loss without the
+        successor features."""
         cfg = self.config
         b = buffer.sample(cfg.batch_size)
         code = F.one_hot(b["tasks"], net.num_tasks).float()
@@ -199,71 +131,39 @@ class BasisNoSFAgent(PretrainedNetState, Agent):
         nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
         optimizer.step()
         soft_update(target, net, cfg.target_tau)
-        return loss.item()
-
-    def task_q_values(self, obs, task_index: int) -> np.ndarray:
-        """``Q(s, ., k)`` of pre-training task ``task_index`` for a batch of observations."""
-        net = self._require_net()
-        code = torch.eye(net.num_tasks)[task_index]
-        return batched(lambda o: net(o, code.expand(len(o), -1)), obs)
-
-    def _require_net(self) -> QNet:
-        if self.net is None:
-            raise RuntimeError(
-                f"{self.name}: call pretrain(suite) or load_pretrained_state(state) first"
-            )
-        return self.net
+        return {"q_loss": loss.item()}
 
     # ------------------------------------------------------------------ IRL (BC)
     def fit(self, problem: IRLProblem) -> None:
         cfg = self.config
-        if problem.env_id != self.env_id:
-            raise ValueError(f"{self.name} was built for {self.env_id}, not {problem.env_id}")
+        check_problem(self, problem)
         demos = DemoArrays.from_demonstrations(problem.demonstrations)
         base = self._require_net()
-        if cfg.irl_task_code == "mean":
-            code = torch.full((base.num_tasks,), 1.0 / base.num_tasks)
-        else:
-            code = torch.eye(base.num_tasks)[self._best_task(base, demos)]
+        code = self._irl_task_code(base, demos)
         net = copy.deepcopy(base).train()
         optimizer = torch.optim.Adam(net.parameters(), lr=cfg.irl_learning_rate)
-        steps = cfg.irl_gradient_steps if problem.gradient_steps is None else problem.gradient_steps
+        steps = resolve_gradient_steps(problem, cfg.irl_gradient_steps)
         rng = np.random.default_rng([self.seed, 3])
         self._irl = {"net": net, "code": code}
-        self.fit_log, stats = [], {"bc_loss": [], "accuracy": []}
-        with progress_bar(problem.progress, f"{self.name} BC", steps, "updates") as tick:
-            for step in range(steps):
-                idx = rng.integers(0, len(demos), size=min(cfg.irl_batch_size, len(demos)))
-                b = demos.batch(idx)
-                logits = net(b["obs"], code.expand(len(idx), -1)) / cfg.irl_bc_temperature
+        self.fit_log = []
+        with logged_updates(
+            self.fit_log, steps, progress=problem.progress, description=f"{self.name} BC"
+        ) as record:
+            for _ in range(steps):
+                b = demos.sample(rng, cfg.irl_batch_size)
+                logits = net(b["obs"], code.expand(len(b["actions"]), -1)) / cfg.irl_bc_temperature
                 loss = F.cross_entropy(logits, b["actions"])
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
                 optimizer.step()
-                stats["bc_loss"].append(loss.item())
-                stats["accuracy"].append((logits.argmax(1) == b["actions"]).float().mean().item())
-                if (step + 1) % 100 == 0 or step + 1 == steps:
-                    self.fit_log.append(
-                        {"step": step + 1, **{k: float(np.mean(v)) for k, v in stats.items()}}
-                    )
-                    stats = {k: [] for k in stats}
-                tick(1)
+                accuracy = (logits.argmax(1) == b["actions"]).float().mean()
+                record({"bc_loss": loss.item(), "accuracy": accuracy.item()})
         net.eval()
 
-    def _best_task(self, net: QNet, demos: DemoArrays, sample: int = 4096) -> int:
-        idx = np.random.default_rng([self.seed, 2]).permutation(len(demos))[:sample]
-        b = demos.batch(idx)
-        likelihood = []
-        with torch.no_grad():
-            for k in range(net.num_tasks):
-                code = torch.eye(net.num_tasks)[k].expand(len(idx), -1)
-                logits = net(b["obs"], code) / self.config.irl_bc_temperature
-                likelihood.append(-F.cross_entropy(logits, b["actions"]).item())
-        self.best_task_likelihoods = likelihood
-        return int(np.argmax(likelihood))
-
+    # ------------------------------------------------------------------ inference
     def q_values(self, obs) -> np.ndarray:
+        """``Q(s, ., z)`` of the fitted network for a batch of plain observations."""
         if self._irl is None:
             raise RuntimeError(f"{self.name}: call fit(problem) first")
         net, code = self._irl["net"], self._irl["code"]
@@ -273,10 +173,9 @@ class BasisNoSFAgent(PretrainedNetState, Agent):
         return int(self.act_batch(np.asarray(obs)[None], rng)[0])
 
     def act_batch(self, obs, rng: np.random.Generator) -> np.ndarray:
-        q = self.q_values(obs)
-        if self.config.act_greedy:
-            return q.argmax(1)
-        return _sample(q / self.config.irl_bc_temperature, rng)
+        return act_from_values(
+            self.q_values(obs), self.config.act_greedy, self.config.irl_bc_temperature, rng
+        )
 
     def reward(self, obs, actions, next_obs) -> np.ndarray:
         """``Q(s, a) - gamma * T * logsumexp(Q(s', .) / T)`` (see the module docstring)."""
@@ -288,23 +187,10 @@ class BasisNoSFAgent(PretrainedNetState, Agent):
         return q[np.arange(len(a)), a] - self.config.gamma * next_v
 
 
-class BasisNoPretrainAgent(BasisAgent):
+class BasisNoPretrainAgent(NoPretraining, BasisAgent):
     """BASIS's IRL (BC + ITD) from a random initialisation (see the module docstring)."""
 
     name: ClassVar[str] = "basis-no-pretrain"
-    uses_pretraining: ClassVar[bool] = False
-
-    def pretrain(self, suite: PretrainingSuite) -> None:
-        """Nothing: this ablation does not pre-train."""
-
-    def pretrained_state(self) -> dict | None:
-        return None
-
-    def load_pretrained_state(self, state: dict) -> None:
-        raise ValueError(f"{self.name} does not pre-train, so it has no state to load")
-
-    def pretrain_key(self) -> dict:
-        return {}
 
     def _initial_irl(self, demos: DemoArrays):
         num_tasks = len(task_space(self.env_id).train)

@@ -1,10 +1,10 @@
 """BASIS ("a basis for intentions"): multi-task successor-feature pre-training, then IRL.
 
-Paper: Sections 3-4, Algorithms 1-2 (``/shared/paper/basis-paper.tex``). What is implemented,
-with the corrections of the project's design notes:
+The paper's Sections 3-4 and Algorithms 1-2, with the departures below (each says why):
 
 **Pre-training** (Algorithm 1) on the K pre-training tasks at once (env ``i`` of a vector env on
-task ``i % K``, epsilon-greedy on ``Q_k``, one replay buffer). Each gradient step on a batch of
+task ``i % K``, epsilon-greedy on ``Q_k``, one replay buffer; the loop is
+:class:`MultiTaskPretraining`, shared with ``basis-no-sf``). Each gradient step on a batch of
 ``(s, a, r, s', k)`` minimises
 
 * the soft Bellman error on ``Q_k(s, a) = psi(s, a, k)^T w_k`` with the soft target
@@ -58,34 +58,52 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from basis_bench.agents.common import (
+    act_from_values,
+    batched,
+    check_problem,
+    check_suite,
+    n_actions,
+    obs_spec,
+    resolve_gradient_steps,
+    seeded,
+    soft_value,
+    trunk_options,
+)
 from basis_bench.agents.networks import Head, head_spec, make_trunk, observation_tensor
 from basis_bench.agents.protocol import Agent, AgentConfig, IRLProblem, PretrainingSuite
 from basis_bench.agents.training import (
     DemoArrays,
+    LossLog,
     MultiTaskCollector,
     ReplayBuffer,
-    batched,
     linear_schedule,
+    logged_updates,
     progress_bar,
-    seeded,
     soft_update,
 )
-from basis_bench.envs import env_card, env_spaces, task_space
 
-__all__ = ["BasisAgent", "BasisConfig", "SuccessorFeatureNet", "itd_loss", "soft_value"]
+__all__ = [
+    "BasisAgent",
+    "BasisConfig",
+    "MultiTaskPretraining",
+    "SuccessorFeatureNet",
+    "itd_loss",
+]
 
 
 # ====================================================================== config
 @dataclass(frozen=True)
 class BasisConfig(AgentConfig):
-    """BASIS hyperparameters; :meth:`for_env` gives an env's defaults (``ENV_DEFAULTS``).
+    """BASIS hyperparameters; :meth:`for_env` gives an env's defaults (its card's
+    ``agent_defaults["basis"]``).
 
     Network shapes are the paper's appendix. The paper gives no optimisation hyperparameters; the
     defaults are common DQN/soft-Q choices (Adam, Polyak targets at 0.005, epsilon-greedy
     exploration decaying over the first 30 %), with discount 0.95 on Fruit and, on the driving
-    envs, the driving DQN experts' 0.9, sized to the measured cost of an update on this
-    machine (Fruit: ~12 ms per batch-256 update on one core). Fields prefixed ``irl_`` or
-    ``act_`` are used only by ``fit`` / ``act`` and are left out of the pre-training cache key.
+    envs, the driving DQN experts' 0.9, and an update rate sized to the cost of an update
+    (``docs/decisions.d/agents.md``). Fields prefixed ``irl_`` or ``act_`` are used only by
+    ``fit`` / ``act`` and are left out of the pre-training cache key.
     """
 
     # ---------------------------------------------------------------- network
@@ -120,9 +138,9 @@ class BasisConfig(AgentConfig):
     irl_finetune_phi: bool = False
     irl_task_code: str = "best"  # "best" or "mean", see the module docstring
     irl_target_tau: float = 0.005
-    # Act by sampling the fitted MaxEnt policy softmax(Q / irl_bc_temperature) (True: argmax).
-    # Sampling scored higher on Fruit (48 vs 37 for one seed): a deterministic policy can
-    # get stuck turning in place where the expert's Q ties, and the expert itself samples.
+    # Act by sampling the fitted MaxEnt policy softmax(Q / irl_bc_temperature) (True: argmax):
+    # a deterministic policy can get stuck turning in place where the expert's Q ties, and the
+    # expert itself samples.
     act_greedy: bool = False
 
     DEFAULTS_KEY: ClassVar[str] = "basis"  # per-env defaults: the env cards' agent_defaults
@@ -130,17 +148,11 @@ class BasisConfig(AgentConfig):
     def __post_init__(self) -> None:
         if self.irl_task_code not in ("best", "mean"):
             raise ValueError(f"irl_task_code={self.irl_task_code!r}; valid: 'best', 'mean'")
-        for name in ("gamma",):
-            if not 0 <= getattr(self, name) < 1:
-                raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}")
+        if not 0 <= self.gamma < 1:
+            raise ValueError(f"gamma must be in [0, 1), got {self.gamma}")
 
 
 # ====================================================================== losses
-def soft_value(q: torch.Tensor, temperature: float) -> torch.Tensor:
-    """``alpha * logsumexp(Q / alpha)`` over the last axis (the soft-max of soft Q-learning)."""
-    return temperature * torch.logsumexp(q / temperature, dim=-1)
-
-
 def itd_loss(
     psi: torch.Tensor,
     phi: torch.Tensor,
@@ -183,17 +195,94 @@ class SuccessorFeatureNet(nn.Module):
         """``(B, |A|, d)`` successor features of every action under task code ``code``."""
         return self.psi_head(features, code).view(-1, self.n_actions, self.cumulants)
 
+    def task_q(self, features: torch.Tensor, code: torch.Tensor, task) -> torch.Tensor:
+        """``(B, |A|)`` ``Q_k(s, .) = psi(s, ., code)^T w_k`` with ``k = task``, one index for
+        every row or one per row."""
+        w = self.w[task]
+        return (self.psi(features, code) * (w[:, None] if w.dim() == 2 else w)).sum(-1)
+
 
 def _take(per_action: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
     """Row ``i`` of ``(B, |A|, d)`` at action ``actions[i]``: ``(B, d)``."""
     return per_action[torch.arange(len(actions)), actions]
 
 
-# ====================================================================== agent
-class PretrainedNetState:
-    """The cache interface of an agent whose pre-training result is one network ``self.net``
-    built by ``self._build(num_tasks)``: shared by BASIS and its no-SF ablation."""
+# ====================================================================== pre-training
+class MultiTaskPretraining:
+    """Algorithm 1's loop, shared by BASIS and ``basis-no-sf``, and what follows from it: the
+    cache interface of the pre-trained network and the choice of the IRL task code.
 
+    The loop steps ``num_envs`` envs of the suite (env ``i`` on task ``i % K``), acting
+    epsilon-greedily on each env's ``Q_k``, stores every transition in one replay buffer and,
+    after ``learning_starts`` env steps (at most half the budget), makes one update per
+    ``env_steps_per_update`` env steps, until the budget is spent; every 250 updates (and at the
+    end) ``pretrain_log`` gets the window's mean losses.
+
+    The agent provides ``self.net`` (``None`` until pre-trained), ``self.n_actions``,
+    ``self._irl``, and:
+
+    * ``_build(num_tasks)``: the network, under ``seeded(self.seed)``; it has ``trunk``,
+      ``num_tasks`` and ``task_q(features, code, task) -> (B, |A|)``, task ``task``'s Q-values;
+    * ``_pretrain_update(net, target, optimizer, buffer) -> {loss name: value}``: one gradient
+      step on a replay batch, target update included.
+    """
+
+    # ------------------------------------------------------------------ the loop
+    def pretrain(self, suite: PretrainingSuite) -> None:
+        cfg = self.config
+        check_suite(self, suite)
+        net = self._build(suite.num_tasks)
+        target = copy.deepcopy(net).requires_grad_(False)
+        optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
+        rng = np.random.default_rng([self.seed, 1])
+        obs_shape, obs_dtype = obs_spec(self.env_id)
+        buffer = ReplayBuffer(
+            min(cfg.buffer_size, suite.env_steps), obs_shape, obs_dtype, seed=self.seed
+        )
+        num_envs = min(cfg.num_envs, max(suite.steps_left, 1))
+        if suite.steps_left < num_envs:
+            self.net = net  # no budget at all: the untrained network
+            return
+        collector = MultiTaskCollector(suite, num_envs, buffer)
+        codes = torch.eye(suite.num_tasks)[torch.from_numpy(collector.task_index)]
+        total, updates, debt = suite.steps_left, 0, 0.0
+        self.pretrain_log = []
+        log = LossLog(self.pretrain_log)
+        with progress_bar(suite.progress, f"{self.name} pre-training", total, "env steps") as tick:
+            while suite.steps_left >= num_envs:
+                epsilon = linear_schedule(
+                    cfg.epsilon_start,
+                    cfg.epsilon_end,
+                    cfg.epsilon_fraction,
+                    (total - suite.steps_left) / total,
+                )
+                with torch.no_grad():
+                    features = net.trunk(observation_tensor(collector.obs))
+                    q = net.task_q(features, codes, collector.task_index)
+                actions = q.argmax(1).numpy()
+                explore = rng.random(num_envs) < epsilon
+                actions[explore] = rng.integers(0, self.n_actions, size=int(explore.sum()))
+                collector.step(actions)
+                if buffer.size >= min(cfg.learning_starts, total // 2):
+                    debt += num_envs / cfg.env_steps_per_update
+                    while debt >= 1:
+                        debt -= 1
+                        log.add(self._pretrain_update(net, target, optimizer, buffer))
+                        updates += 1
+                if updates % 250 == 0 or suite.steps_left < num_envs:
+                    log.flush(
+                        {
+                            "env_steps": total - suite.steps_left,
+                            "updates": updates,
+                            "epsilon": epsilon,
+                            "return": collector.recent_return(),
+                        }
+                    )
+                tick(num_envs, ret=collector.recent_return(), eps=epsilon, updates=updates)
+        collector.close()
+        self.net, self._irl = net, None
+
+    # ------------------------------------------------------------------ the cache
     def pretrain_key(self) -> dict:
         # IRL-phase and acting settings do not change what pre-training produces.
         return {
@@ -212,24 +301,60 @@ class PretrainedNetState:
         net.load_state_dict(state["net"])
         self.net, self._irl = net, None
 
+    # ------------------------------------------------------------------ pre-trained quantities
+    def _require_net(self):
+        if self.net is None:
+            raise RuntimeError(
+                f"{self.name}: call pretrain(suite) or load_pretrained_state(state) first"
+            )
+        return self.net
 
-class BasisAgent(PretrainedNetState, Agent):
+    def task_q_values(self, obs, task_index: int) -> np.ndarray:
+        """``Q_k(s, .)`` of pre-training task ``task_index`` for a batch of observations."""
+        net = self._require_net()
+        code = torch.eye(net.num_tasks)[task_index]
+        return batched(lambda o: net.task_q(net.trunk(o), code.expand(len(o), -1), task_index), obs)
+
+    def _irl_task_code(self, net, demos: DemoArrays) -> torch.Tensor:
+        """The task code ``z`` of the IRL phase (``irl_task_code``, see :mod:`.basis`)."""
+        if self.config.irl_task_code == "mean":
+            return torch.full((net.num_tasks,), 1.0 / net.num_tasks)
+        return torch.eye(net.num_tasks)[self._best_task(net, demos)]
+
+    def _best_task(self, net, demos: DemoArrays, sample: int = 4096) -> int:
+        """The pre-training task whose soft policy ``softmax(Q_k / T)`` makes the demonstrations
+        most likely (on up to ``sample`` of them); the likelihoods go to
+        ``best_task_likelihoods``."""
+        idx = np.random.default_rng([self.seed, 2]).permutation(len(demos))[:sample]
+        batch = demos.batch(idx)
+        likelihood = []
+        with torch.no_grad():
+            features = net.trunk(batch["obs"])
+            for k in range(net.num_tasks):
+                code = torch.eye(net.num_tasks)[k].expand(len(idx), -1)
+                logits = net.task_q(features, code, k) / self.config.irl_bc_temperature
+                likelihood.append(-F.cross_entropy(logits, batch["actions"]).item())
+        self.best_task_likelihoods = likelihood
+        return int(np.argmax(likelihood))
+
+
+# ====================================================================== agent
+class BasisAgent(MultiTaskPretraining, Agent):
     """BASIS (see the module docstring). Registered as ``basis``."""
 
     name: ClassVar[str] = "basis"
     has_reward: ClassVar[bool] = True
     config_class: ClassVar[type] = BasisConfig
-    uses_pretraining: ClassVar[bool] = True
 
     def __init__(self, env_id: str, seed: int, config=None):
         super().__init__(env_id, seed, config)
-        self.n_actions = _n_actions(env_id)
+        self.n_actions = n_actions(env_id)
         self.net: SuccessorFeatureNet | None = None  # pre-trained network
         self.pretrain_log: list[dict] = []
         self.fit_log: list[dict] = []
         self._irl: dict | None = None  # psi_e, w_e, phi, task code after fit
 
-    # ------------------------------------------------------------------ networks
+    # ------------------------------------------------------------------ pre-training
     def _build(self, num_tasks: int) -> SuccessorFeatureNet:
         with seeded(self.seed):
             return SuccessorFeatureNet(
@@ -239,68 +364,6 @@ class BasisAgent(PretrainedNetState, Agent):
                 self.config.cumulants,
                 trunk_options(self.env_id, self.config),
             )
-
-    # ------------------------------------------------------------------ pre-training
-    def pretrain(self, suite: PretrainingSuite) -> None:
-        cfg = self.config
-        _check_suite(self, suite)
-        net = self._build(suite.num_tasks)
-        target = copy.deepcopy(net).requires_grad_(False)
-        optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
-        rng = np.random.default_rng([self.seed, 1])
-        obs_shape, obs_dtype = _obs_spec(self.env_id)
-        buffer = ReplayBuffer(
-            min(cfg.buffer_size, suite.env_steps), obs_shape, obs_dtype, seed=self.seed
-        )
-        num_envs = min(cfg.num_envs, max(suite.steps_left, 1))
-        if suite.steps_left < num_envs:
-            self.net = net  # no budget at all: the untrained network
-            return
-        collector = MultiTaskCollector(suite, num_envs, buffer)
-        codes = torch.eye(suite.num_tasks)[torch.from_numpy(collector.task_index)]
-        total, updates, debt = suite.steps_left, 0, 0.0
-        self.pretrain_log = []
-        stats: dict[str, list[float]] = {"q_loss": [], "reward_loss": [], "itd_loss": []}
-        with progress_bar(suite.progress, f"{self.name} pre-training", total, "env steps") as tick:
-            while suite.steps_left >= num_envs:
-                done_steps = total - suite.steps_left
-                epsilon = linear_schedule(
-                    cfg.epsilon_start, cfg.epsilon_end, cfg.epsilon_fraction, done_steps / total
-                )
-                with torch.no_grad():
-                    f = net.trunk(observation_tensor(collector.obs))
-                    q = (net.psi(f, codes) * net.w[collector.task_index][:, None]).sum(-1)
-                actions = q.argmax(1).numpy()
-                explore = rng.random(num_envs) < epsilon
-                actions[explore] = rng.integers(0, self.n_actions, size=int(explore.sum()))
-                collector.step(actions)
-                if buffer.size >= min(cfg.learning_starts, total // 2):
-                    debt += num_envs / cfg.env_steps_per_update
-                    while debt >= 1:
-                        debt -= 1
-                        losses = self._pretrain_update(net, target, optimizer, buffer)
-                        for k, v in losses.items():
-                            stats[k].append(v)
-                        updates += 1
-                if (
-                    updates
-                    and (updates % 250 == 0 or suite.steps_left < num_envs)
-                    and stats["q_loss"]
-                ):
-                    self.pretrain_log.append(
-                        {
-                            "env_steps": total - suite.steps_left,
-                            "updates": updates,
-                            "epsilon": epsilon,
-                            "return": collector.recent_return(),
-                            **{k: float(np.mean(v)) for k, v in stats.items()},
-                        }
-                    )
-                    stats = {k: [] for k in stats}
-                tick(num_envs, ret=collector.recent_return(), eps=epsilon, updates=updates)
-        collector.close()
-        self.net = net
-        self._irl = None
 
     def _pretrain_update(self, net, target, optimizer, buffer) -> dict[str, float]:
         cfg = self.config
@@ -332,25 +395,6 @@ class BasisAgent(PretrainedNetState, Agent):
         soft_update(target, net, cfg.target_tau)
         return {"q_loss": q_loss.item(), "reward_loss": reward_loss.item(), "itd_loss": td.item()}
 
-    # ------------------------------------------------------------------ pre-trained quantities
-    def _require_net(self) -> SuccessorFeatureNet:
-        if self.net is None:
-            raise RuntimeError(
-                f"{self.name}: call pretrain(suite) or load_pretrained_state(state) first"
-            )
-        return self.net
-
-    def task_q_values(self, obs, task_index: int) -> np.ndarray:
-        """``Q_k(s, .)`` of pre-training task ``task_index`` for a batch of observations."""
-        net = self._require_net()
-        code = torch.eye(net.num_tasks)[task_index]
-
-        def q(o):
-            f = net.trunk(o)
-            return (net.psi(f, code.expand(len(o), -1)) * net.w[task_index]).sum(-1)
-
-        return batched(q, obs)
-
     def task_reward(self, obs, actions, task_index: int) -> np.ndarray:
         """``phi(s, a)^T w_k``: the pre-trained reward model of task ``task_index``."""
         net = self._require_net()
@@ -367,30 +411,11 @@ class BasisAgent(PretrainedNetState, Agent):
         """``(network to fine-tune, w_e init, task code)`` from the pre-trained network."""
         net = self._require_net()
         w_e = net.w.detach().mean(0).clone()
-        if self.config.irl_task_code == "mean":
-            code = torch.full((net.num_tasks,), 1.0 / net.num_tasks)
-        else:
-            code = torch.eye(net.num_tasks)[self._best_task(net, demos)]
-        return copy.deepcopy(net), w_e, code
-
-    def _best_task(self, net: SuccessorFeatureNet, demos: DemoArrays, sample: int = 4096) -> int:
-        """The pre-training task whose soft policy makes the demonstrations most likely."""
-        idx = np.random.default_rng([self.seed, 2]).permutation(len(demos))[:sample]
-        batch = demos.batch(idx)
-        likelihood = []
-        with torch.no_grad():
-            f = net.trunk(batch["obs"])
-            for k in range(net.num_tasks):
-                code = torch.eye(net.num_tasks)[k].expand(len(idx), -1)
-                logits = (net.psi(f, code) * net.w[k]).sum(-1) / self.config.irl_bc_temperature
-                likelihood.append(-F.cross_entropy(logits, batch["actions"]).item())
-        self.best_task_likelihoods = likelihood
-        return int(np.argmax(likelihood))
+        return copy.deepcopy(net), w_e, self._irl_task_code(net, demos)
 
     def fit(self, problem: IRLProblem) -> None:
         cfg = self.config
-        if problem.env_id != self.env_id:
-            raise ValueError(f"{self.name} was built for {self.env_id}, not {problem.env_id}")
+        check_problem(self, problem)
         demos = DemoArrays.from_demonstrations(problem.demonstrations)
         net, w_init, code = self._initial_irl(demos)
         psi_net = net.train()
@@ -419,23 +444,14 @@ class BasisAgent(PretrainedNetState, Agent):
             "optimizer": optimizer,
             "demos": demos,
         }
-        steps = cfg.irl_gradient_steps if problem.gradient_steps is None else problem.gradient_steps
+        steps = resolve_gradient_steps(problem, cfg.irl_gradient_steps)
         rng = np.random.default_rng([self.seed, 3])
         self.fit_log = []
-        stats: dict[str, list[float]] = {"bc_loss": [], "itd_loss": [], "accuracy": []}
-        with progress_bar(problem.progress, f"{self.name} IRL", steps, "updates") as tick:
-            for step in range(steps):
-                idx = rng.integers(0, len(demos), size=min(cfg.irl_batch_size, len(demos)))
-                losses = self.irl_step(demos.batch(idx))
-                for k, v in losses.items():
-                    stats[k].append(v)
-                if (step + 1) % 100 == 0 or step + 1 == steps:
-                    self.fit_log.append(
-                        {"step": step + 1, **{k: float(np.mean(v)) for k, v in stats.items()}}
-                    )
-                    stats = {k: [] for k in stats}
-                    tick(0, **{k: v for k, v in self.fit_log[-1].items() if k != "step"})
-                tick(1)
+        with logged_updates(
+            self.fit_log, steps, progress=problem.progress, description=f"{self.name} IRL"
+        ) as record:
+            for _ in range(steps):
+                record(self.irl_step(demos.sample(rng, cfg.irl_batch_size)))
         psi_net.eval()
 
     def irl_step(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
@@ -496,10 +512,9 @@ class BasisAgent(PretrainedNetState, Agent):
         return int(self.act_batch(np.asarray(obs)[None], rng)[0])
 
     def act_batch(self, obs, rng: np.random.Generator) -> np.ndarray:
-        q = self.q_values(obs)
-        if self.config.act_greedy:
-            return q.argmax(1)
-        return _sample(q / self.config.irl_bc_temperature, rng)
+        return act_from_values(
+            self.q_values(obs), self.config.act_greedy, self.config.irl_bc_temperature, rng
+        )
 
     def reward(self, obs, actions, next_obs) -> np.ndarray:
         """``phi(s, a)^T w_e`` (``next_obs`` is not used: the paper's ``phi(s, a)``)."""
@@ -510,35 +525,3 @@ class BasisAgent(PretrainedNetState, Agent):
             obs,
             np.asarray(actions, dtype=np.int64),
         )
-
-
-# ====================================================================== helpers
-def trunk_options(env_id: str, config) -> dict:
-    """The trunk keyword arguments a config asks for (only the grid trunk has options)."""
-    if env_card(env_id).network.trunk == "grid":
-        return {"encoding": config.fruit_encoding, "view": config.fruit_view}
-    return {}
-
-
-def _n_actions(env_id: str) -> int:
-    return int(env_spaces(env_id)[1].n)
-
-
-def _obs_spec(env_id: str) -> tuple[tuple, np.dtype]:
-    space = env_spaces(env_id)[0]
-    return space.shape, space.dtype
-
-
-def _check_suite(agent: Agent, suite: PretrainingSuite) -> None:
-    if suite.env_id != agent.env_id:
-        raise ValueError(f"{agent.name} was built for {agent.env_id}, not {suite.env_id}")
-    if suite.num_tasks != len(task_space(agent.env_id).train) and suite.num_tasks < 1:
-        raise ValueError("a pre-training suite needs at least one task")
-
-
-def _sample(logits: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    z = logits - logits.max(1, keepdims=True)
-    p = np.exp(z)
-    p /= p.sum(1, keepdims=True)
-    u = rng.random((len(p), 1))
-    return np.minimum((p.cumsum(1) < u).sum(1), p.shape[1] - 1)

@@ -6,9 +6,9 @@ the harness calls::
 
     result = pretrain_or_load(agent, suite, cache_dir)   # result.cached tells which happened
 
-A state is a (nested) dict of tensors, written with ``torch.save`` to a temporary file in the
-cache directory and renamed into place (atomic: a crash leaves no half-written state), and read
-with ``torch.load(weights_only=True)``, which runs no code from the file. Beside each state a
+A state is a (nested) dict of tensors, written with ``torch.save`` through
+:func:`basis_bench.io.atomic_write` (a crash leaves no half-written state), and read with
+``torch.load(weights_only=True)``, which runs no code from the file. Beside each state a
 JSON file records its key in readable form. The file name is
 ``<agent>-<env>-s<seed>-<key sha256 prefix>.pt``; the key (:func:`cache_key`) holds the agent's
 name and class, env id, agent seed, the suite's task count, budget and seed, and the agent's
@@ -17,10 +17,8 @@ name and class, env id, agent seed, the suite's task count, budget and seed, and
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +26,7 @@ from pathlib import Path
 import torch
 
 from basis_bench.agents.protocol import Agent, PretrainingSuite
+from basis_bench.io import atomic_write, atomic_write_bytes, sha256_json
 
 __all__ = [
     "CACHE_FORMAT",
@@ -67,31 +66,11 @@ def cache_key(agent: Agent, suite: PretrainingSuite) -> dict:
     }
 
 
-def _digest(key: dict) -> str:
-    text = json.dumps(key, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
 def cache_path(agent: Agent, suite: PretrainingSuite, cache_dir: str | os.PathLike) -> Path:
     """Where the state of ``agent`` pre-trained on ``suite`` lives under ``cache_dir``."""
     key = cache_key(agent, suite)
     env = suite.env_id.replace("/", "-")
-    return Path(cache_dir) / f"{agent.name}-{env}-s{agent.seed}-{_digest(key)[:16]}.pt"
-
-
-def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as file:
-            write(file)
-            file.flush()
-            os.fsync(file.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes it private
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    return Path(cache_dir) / f"{agent.name}-{env}-s{agent.seed}-{sha256_json(key)[:16]}.pt"
 
 
 def save_state(state: dict, path: str | os.PathLike, key: dict | None = None) -> Path:
@@ -99,10 +78,10 @@ def save_state(state: dict, path: str | os.PathLike, key: dict | None = None) ->
     if not isinstance(state, dict):
         raise ValueError(f"a pre-trained state is a dict of tensors, got {type(state).__name__}")
     path = Path(path)
-    _atomic_write(path, lambda f: torch.save(state, f))
+    atomic_write(path, lambda f: torch.save(state, f))
     if key is not None:
         text = json.dumps(key, indent=2, sort_keys=True).encode()
-        _atomic_write(path.with_suffix(".json"), lambda f: f.write(text))
+        atomic_write_bytes(path.with_suffix(".json"), text)
     return path
 
 

@@ -18,12 +18,10 @@ stack gives on a 9x9 or 10x10 input; MiniGrid's default 7x7 view gives 64, Basis
 * ``"scaled"``: the raw 3 channels (object type, colour, direction) scaled to [0, 1] by their
   largest values (10, 6, 3) and padded, the literal Conv2d(3, 16) of the paper.
 
-Measured here (supervised fit of the pick-up reward of every action from 50k random
-transitions, 3000 Adam steps at batch 256): the held-out squared error fell from 0.011 (predict
-0) to 0.007 with ``"scaled"``, 0.0002 with ``"onehot"`` and 0.00001 with ``"egocentric"``; BASIS
-pre-training with ``"scaled"`` barely learned in 25k updates. Whether the fruit is in front of
-the agent, which every reward and every step of navigation hinges on, is local in the agent's
-frame and a conjunction of direction and a neighbour's colour on the fixed grid.
+The egocentric default is there because whether the fruit is in front of the agent, which every
+reward and every step of navigation hinges on, is local in the agent's frame but a conjunction
+of direction and a neighbour's colour on the fixed grid (the measurements behind the choice are
+in ``docs/decisions.d/agents.md``).
 
 **Driving** (:class:`DrivingTrunk`): FC(5, 256) - ReLU applied to each of the 5 observed vehicles
 (the rows of the 5x5 Kinematics observation), flattened to 1280 features.
@@ -31,7 +29,9 @@ frame and a conjunction of direction and a neighbour's colour on the fixed grid.
 **Heads** (:class:`Head`): the paper's two-layer heads ``FC(features + task, hidden) - act -
 FC(hidden, out)``; fruit uses hidden 64 with Tanh, driving hidden 256 with ReLU. ``out`` is
 ``d * |A|`` for the per-action cumulants ``phi(s, .)`` and successor features ``psi(s, ., task)``
-(``d = 64`` cumulants), or ``|A|`` for a Q-network.
+(``d = 64`` cumulants, BASIS's network), or ``|A|`` for a Q-network: :class:`QNet` (a trunk and
+one task-conditioned head, basis-no-sf's network) and :class:`ActionNet` (the same without a
+task, every baseline's network).
 
 :func:`make_trunk` and :func:`head_spec` pick these from the env's card
 (:class:`~basis_bench.envs.card.NetworkCard`), so a baseline builds the same trunk in one line:
@@ -51,10 +51,12 @@ from basis_bench.envs import env_card
 from basis_bench.envs.fruit import AGENT_CELL, EMPTY_CELL, FRUIT_CELL, FRUIT_COLOUR_INDEX, WALL_CELL
 
 __all__ = [
+    "ActionNet",
     "DrivingTrunk",
     "FruitTrunk",
     "Head",
     "HeadSpec",
+    "QNet",
     "head_spec",
     "make_trunk",
     "observation_tensor",
@@ -221,6 +223,37 @@ def make_trunk(env_id: str, **kwargs) -> nn.Module:
     arguments go to its class); has ``out_features``."""
     trunk = env_card(env_id).network.trunk
     return {"grid": FruitTrunk, "kinematics": DrivingTrunk}[trunk](**kwargs)
+
+
+class QNet(nn.Module):
+    """The paper's trunk with one head ``Q(s, ., k)`` of ``|A|`` values, conditioned on a task
+    code of size ``num_tasks`` (none when 0)."""
+
+    def __init__(self, env_id: str, n_actions: int, num_tasks: int, trunk: dict | None = None):
+        super().__init__()
+        self.n_actions, self.num_tasks = n_actions, num_tasks
+        self.trunk = make_trunk(env_id, **(trunk or {}))
+        spec = head_spec(env_id)
+        self.q_head = Head(
+            self.trunk.out_features, n_actions, spec.hidden, spec.activation, task_size=num_tasks
+        )
+
+    def forward(self, obs: torch.Tensor, code: torch.Tensor | None = None) -> torch.Tensor:
+        return self.q_head(self.trunk(obs), code)
+
+    def task_q(self, features: torch.Tensor, code: torch.Tensor, task=None) -> torch.Tensor:
+        """``(B, |A|)`` ``Q(s, ., code)`` from trunk features (``task`` is not needed: the code
+        is the whole task input)."""
+        return self.q_head(features, code)
+
+
+class ActionNet(QNet):
+    """The paper's trunk and head of ``env_id`` with ``|A|`` outputs and no task input:
+    ``net(obs) -> (B, |A|)`` (logits, Q-values or per-action rewards, as the method reads them).
+    """
+
+    def __init__(self, env_id: str, n_actions: int, trunk: dict | None = None):
+        super().__init__(env_id, n_actions, num_tasks=0, trunk=trunk)
 
 
 def observation_tensor(obs, device: torch.device | str = "cpu") -> torch.Tensor:

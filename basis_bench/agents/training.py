@@ -1,17 +1,22 @@
-"""Training machinery that BASIS, its ablations and the baselines share.
+"""The training machinery of the agents' loops: replay, experience collection, demonstration
+batches, schedules, progress bars and loss logs.
 
 * :class:`ReplayBuffer`: transitions with their task index, sampled uniformly.
-* :class:`MultiTaskCollector`: steps a suite's vector env with one env per task slot (env ``i`` on
-  task ``i % K``), bootstrapping through time limits (it keeps the true last observation of a
-  truncated episode) and tracking episode returns per task.
-* :class:`DemoArrays`: demonstrations as tensors with each transition's next demonstrated action,
-  for BC and ITD; :func:`soft_update`, :func:`linear_schedule`, :func:`progress_bar`.
+* :class:`MultiTaskCollector`: steps a pre-training suite's vector env with one env per task
+  slot (env ``i`` on task ``i % K``); :class:`ReplayCollector`: steps an IRL problem's
+  reward-free vector env. Both bootstrap through time limits (they keep the true last
+  observation of a truncated episode).
+* :class:`DemoArrays`: demonstrations as tensors with each transition's next demonstrated
+  action, for BC and ITD, and uniform batches of them.
+* :class:`LossLog` and :func:`logged_updates`: the window means of the losses that every agent
+  logs (``fit_log``, ``pretrain_log``), with a progress bar.
+* :func:`soft_update`, :func:`linear_schedule`, :func:`progress_bar`.
 """
 
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Callable, Iterator
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,28 +31,22 @@ from rich.progress import (
 )
 from torch import nn
 
+from basis_bench.agents.common import obs_spec
 from basis_bench.agents.networks import observation_tensor
-from basis_bench.agents.protocol import PretrainingSuite
+from basis_bench.agents.protocol import IRLProblem, PretrainingSuite
 from basis_bench.demos import Demonstrations
 
 __all__ = [
     "DemoArrays",
+    "LossLog",
     "MultiTaskCollector",
     "ReplayBuffer",
+    "ReplayCollector",
     "linear_schedule",
+    "logged_updates",
     "progress_bar",
-    "seeded",
     "soft_update",
 ]
-
-
-@contextlib.contextmanager
-def seeded(seed: int) -> Iterator[None]:
-    """Run a block (network construction) under ``torch.manual_seed(seed)`` without touching
-    the caller's global torch generator."""
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        yield
 
 
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
@@ -86,6 +85,61 @@ def progress_bar(enabled: bool, description: str, total: int, unit: str = "steps
             bar.update(task, advance=n, **({"status": text} if status else {}))
 
         yield advance
+
+
+class LossLog:
+    """The means of per-update losses over windows of updates, appended as rows to ``rows``:
+    :meth:`add` the losses of each update, :meth:`flush` at the end of a window."""
+
+    def __init__(self, rows: list[dict]):
+        self.rows = rows
+        self._window: dict[str, list[float]] = {}
+
+    def add(self, losses: Mapping[str, float]) -> None:
+        for name, value in losses.items():
+            self._window.setdefault(name, []).append(value)
+
+    def flush(self, head: Mapping) -> dict | None:
+        """Append ``{**head, loss: window mean, ...}`` and start a new window; nothing (``None``)
+        when no loss was added since the last flush."""
+        if not self._window:
+            return None
+        row = {**head, **{name: float(np.mean(v)) for name, v in self._window.items()}}
+        self.rows.append(row)
+        self._window = {}
+        return row
+
+
+@contextlib.contextmanager
+def logged_updates(
+    rows: list[dict],
+    steps: int,
+    *,
+    progress: bool,
+    description: str,
+    every: int = 100,
+    counter: str = "step",
+):
+    """The log and progress bar of a loop of ``steps`` gradient steps.
+
+    Yields ``record(losses, **extra)``, to call once per step: after every ``every`` steps and
+    after the last, the window's mean of each loss is appended to ``rows`` as ``{counter: steps
+    done, **extra, **means}`` and shown on the bar.
+    """
+    log, done = LossLog(rows), 0
+    with progress_bar(progress, description, steps, "updates") as advance:
+
+        def record(losses: Mapping[str, float], **extra) -> None:
+            nonlocal done
+            done += 1
+            log.add(losses)
+            if done % every == 0 or done == steps:
+                row = log.flush({counter: done, **extra})
+                advance(1, **{k: v for k, v in row.items() if k != counter})
+            else:
+                advance(1)
+
+        yield record
 
 
 class ReplayBuffer:
@@ -175,6 +229,48 @@ class MultiTaskCollector:
         self.env.close()
 
 
+class ReplayCollector:
+    """Reward-free experience from an IRL problem's vector env, into a replay buffer.
+
+    ``num_envs`` envs of ``problem.make_vector_env`` (each step costs ``num_envs`` steps of the
+    problem's budget), same-step autoreset, reset with ``problem.seed``. The buffer keeps the
+    true last observation of a time-limit-truncated episode as its ``next_obs`` and stores
+    truncations as not terminated, so targets bootstrap through them. Rewards are stored as 0
+    (the env gives none).
+    """
+
+    def __init__(self, problem: IRLProblem, num_envs: int, seed: int):
+        shape, dtype = obs_spec(problem.env_id)
+        self.num_envs = int(num_envs)
+        self.buffer = ReplayBuffer(max(problem.env_steps, 1), shape, dtype, seed=seed)
+        self.env = problem.make_vector_env(self.num_envs, autoreset_mode="SameStep")
+        self.obs, _ = self.env.reset(seed=problem.seed)
+        self.problem = problem
+
+    def can_step(self) -> bool:
+        return self.problem.steps_left >= self.num_envs
+
+    def step(self, actions: Sequence[int]) -> None:
+        actions = np.asarray(actions, dtype=np.int64)
+        next_obs, _, terminations, truncations, infos = self.env.step(actions)
+        stored = np.array(next_obs, copy=True)
+        for i in np.flatnonzero(terminations | truncations):
+            stored[i] = infos["final_obs"][i]
+        zeros = np.zeros(self.num_envs)
+        self.buffer.add(
+            self.obs,
+            actions,
+            zeros,
+            stored,
+            terminations.astype(np.float32),
+            np.zeros(self.num_envs, dtype=np.int64),
+        )
+        self.obs = next_obs
+
+    def close(self) -> None:
+        self.env.close()
+
+
 @dataclass(frozen=True)
 class DemoArrays:
     """Demonstrations as tensors for BC and ITD.
@@ -229,14 +325,6 @@ class DemoArrays:
             "not_terminated": self.not_terminated[i],
         }
 
-
-def batched(fn: Callable[..., torch.Tensor], *arrays, size: int = 4096) -> np.ndarray:
-    """``fn`` on chunks of ``size`` rows of the arrays (as tensors), without gradients,
-    concatenated as a float64 numpy array."""
-    n = len(arrays[0])
-    out = []
-    with torch.no_grad():
-        for start in range(0, n, size):
-            chunk = [observation_tensor(a[start : start + size]) for a in arrays]
-            out.append(fn(*chunk).double().numpy())
-    return np.concatenate(out) if out else np.zeros(0)
+    def sample(self, rng: np.random.Generator, batch_size: int) -> dict[str, torch.Tensor]:
+        """A uniform batch (with replacement) of ``min(batch_size, len(self))`` transitions."""
+        return self.batch(rng.integers(0, len(self), size=min(int(batch_size), len(self))))

@@ -13,9 +13,11 @@ name           method                                  reward      pre-training
                                                                    tasks
 =============  ======================================  ==========  ===========================
 
-Every baseline gets the same demonstrations and budgets as BASIS and uses the paper's network
-trunk and head shapes of the env (:mod:`basis_bench.agents.networks`), so a comparison measures
-the method, not the plumbing. Their losses are pure functions in :mod:`.losses`; their
+They are registered by name in :data:`basis_bench.agents.registry.AGENTS`. Every baseline gets
+the same demonstrations and budgets as BASIS and uses the paper's network trunk and head shapes
+of the env (:mod:`basis_bench.agents.networks`), so a comparison measures the method, not the
+plumbing; what they share with the other agents is in :mod:`basis_bench.agents.common` and
+:mod:`basis_bench.agents.training`. Their losses are pure functions in :mod:`.losses`; their
 hyperparameters, one config class each with per-env defaults and the source of every default,
 are in :mod:`.bc`, :mod:`.iq_learn`, :mod:`.iql` and :mod:`.mt_irl`.
 :func:`.sources.expert_demonstration_source` gives the pre-training tasks' expert
@@ -23,15 +25,3 @@ demonstrations that ``mt-irl`` needs (harness code).
 
 Like the other agents' modules, these import torch when an agent is loaded, not on this import.
 """
-
-from __future__ import annotations
-
-__all__ = ["BASELINES"]
-
-BASELINES = {
-    "bc": "basis_bench.agents.baselines.bc:BCAgent",
-    "iq-learn": "basis_bench.agents.baselines.iq_learn:IQLearnAgent",
-    "iql": "basis_bench.agents.baselines.iql:IQLAgent",
-    "mt-irl": "basis_bench.agents.baselines.mt_irl:MultiTaskIRLAgent",
-}
-"""Name -> ``module:Class`` of each baseline (the lines for the registry's ``AGENTS``)."""

@@ -2,7 +2,7 @@
 
 The policy is ``softmax(f(s))`` (sampled, or its argmax with ``act_greedy``, as BASIS's
 config chooses) with ``f`` the paper's trunk and head of the env with ``|A|``
-outputs (:class:`~basis_bench.agents.baselines.common.ActionNet`), trained on the
+outputs (:class:`~basis_bench.agents.networks.ActionNet`), trained on the
 demonstrations only: no pre-training, no environment steps. It has no reward model
 (``has_reward = False``, ``reward`` returns ``None``), so reward metrics are *not applicable* to
 it: the harness reports them as missing, never as zero.
@@ -17,17 +17,18 @@ import numpy as np
 import torch
 from torch import nn
 
-from basis_bench.agents.baselines.common import (
-    act_from_values,
-    build_action_nets,
-    check_problem,
-    demo_batch,
-    resolve_gradient_steps,
-)
 from basis_bench.agents.baselines.losses import bc_loss
 from basis_bench.agents.basis import BasisConfig
+from basis_bench.agents.common import (
+    NoPretraining,
+    act_from_values,
+    batched,
+    build_action_nets,
+    check_problem,
+    resolve_gradient_steps,
+)
 from basis_bench.agents.protocol import Agent, AgentConfig, IRLProblem
-from basis_bench.agents.training import DemoArrays, batched, progress_bar
+from basis_bench.agents.training import DemoArrays, logged_updates
 
 __all__ = ["BCAgent", "BCConfig"]
 
@@ -52,21 +53,17 @@ class BCConfig(AgentConfig):
     DEFAULTS_KEY: ClassVar[str] = "bc"  # per-env defaults: the env cards' agent_defaults
 
 
-class BCAgent(Agent):
+class BCAgent(NoPretraining, Agent):
     """Behavioural cloning (see the module docstring). Registered as ``bc``."""
 
     name: ClassVar[str] = "bc"
     has_reward: ClassVar[bool] = False
     config_class: ClassVar[type] = BCConfig
-    uses_pretraining: ClassVar[bool] = False
 
     def __init__(self, env_id: str, seed: int, config=None):
         super().__init__(env_id, seed, config)
         self.net: nn.Module | None = None
         self.fit_log: list[dict] = []
-
-    def pretrain_key(self) -> dict:
-        return {}
 
     def fit(self, problem: IRLProblem) -> None:
         cfg = self.config
@@ -78,24 +75,19 @@ class BCAgent(Agent):
         steps = resolve_gradient_steps(problem, cfg.gradient_steps)
         rng = np.random.default_rng([self.seed, 3])
         self.net, self.fit_log = net, []
-        stats: dict[str, list[float]] = {"bc_loss": [], "accuracy": []}
-        with progress_bar(problem.progress, f"{self.name} fit", steps, "updates") as tick:
-            for step in range(steps):
-                b = demo_batch(demos, rng, cfg.batch_size)
+        with logged_updates(
+            self.fit_log, steps, progress=problem.progress, description=f"{self.name} fit"
+        ) as record:
+            for _ in range(steps):
+                b = demos.sample(rng, cfg.batch_size)
                 logits = net(b["obs"])
                 loss = bc_loss(logits, b["actions"])
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
                 optimizer.step()
-                stats["bc_loss"].append(loss.item())
-                stats["accuracy"].append((logits.argmax(1) == b["actions"]).float().mean().item())
-                if (step + 1) % 100 == 0 or step + 1 == steps:
-                    self.fit_log.append(
-                        {"step": step + 1, **{k: float(np.mean(v)) for k, v in stats.items()}}
-                    )
-                    stats = {k: [] for k in stats}
-                tick(1)
+                accuracy = (logits.argmax(1) == b["actions"]).float().mean()
+                record({"bc_loss": loss.item(), "accuracy": accuracy.item()})
         net.eval()
 
     def logits(self, obs) -> np.ndarray:

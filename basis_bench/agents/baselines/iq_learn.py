@@ -1,9 +1,8 @@
 """``iq-learn``: IQ-Learn, inverse soft-Q learning (Garg et al. 2021), for discrete actions.
 
-Written from the paper's equations as the project's design notes give them (its reference code's
-licence allows individual research use only, so none of it is used or ported). One network,
-``Q(s, .)`` (the paper's trunk and head of the env, :class:`~.common.ActionNet`), is the whole
-model:
+Written from the paper's equations (its reference code's licence allows individual research use
+only, so none of it is used or ported). One network, ``Q(s, .)`` (the paper's trunk and head of
+the env, :class:`~basis_bench.agents.networks.ActionNet`), is the whole model:
 
 * policy ``pi(a|s) = softmax(Q(s, .) / alpha)`` (acting samples it, or its argmax with
   ``act_greedy``, as BASIS's config chooses);
@@ -26,10 +25,9 @@ another.
 
 **Targets**: with ``target_update_interval = 0`` (default), ``V(s')`` comes from ``Q`` itself,
 with its gradient: the objective exactly as written, a function of ``Q`` alone. With ``k > 0``
-it comes from a copy of ``Q`` refreshed every ``k`` steps, without gradient (the setting the
-design notes record from IQ-Learn's users, ``k = 4``). On seed 0 of
-``benchmarks/baselines_fruit.py`` (1000 updates), ``k = 0`` returned 42.0 online and 46.7
-offline, ``k = 4`` 21.6 and 46.6, hence the default.
+it comes from a copy of ``Q`` refreshed every ``k`` steps, without gradient (the setting
+IQ-Learn's users report, ``k = 4``). The default was chosen on Fruit, where ``k = 4`` did worse
+online (``docs/decisions.d/agents.md``).
 """
 
 from __future__ import annotations
@@ -42,20 +40,20 @@ import numpy as np
 import torch
 from torch import nn
 
-from basis_bench.agents.baselines.common import (
-    ReplayCollector,
+from basis_bench.agents.baselines.losses import implicit_reward, iq_learn_terms
+from basis_bench.agents.basis import BasisConfig
+from basis_bench.agents.common import (
+    NoPretraining,
     act_from_values,
+    batched,
     build_action_nets,
     check_problem,
-    demo_batch,
     n_actions,
     resolve_gradient_steps,
 )
-from basis_bench.agents.baselines.losses import implicit_reward, iq_learn_terms
-from basis_bench.agents.basis import BasisConfig
 from basis_bench.agents.networks import observation_tensor
 from basis_bench.agents.protocol import Agent, AgentConfig, IRLProblem
-from basis_bench.agents.training import DemoArrays, batched, progress_bar
+from basis_bench.agents.training import DemoArrays, ReplayCollector, logged_updates
 
 __all__ = ["IQLearnAgent", "IQLearnConfig"]
 
@@ -65,8 +63,8 @@ class IQLearnConfig(AgentConfig):
     """IQ-Learn hyperparameters (:meth:`for_env` gives an env's defaults).
 
     Sources: "BASIS" is :class:`~basis_bench.agents.basis.BasisConfig` (the paper: "the same
-    hyperparameters as BASIS when applicable"); "IQ-Learn" is the default the design notes
-    record from the IQ-Learn paper and its users; "ours" is a choice of this implementation.
+    hyperparameters as BASIS when applicable"); "IQ-Learn" is the default of the IQ-Learn paper
+    and its users; "ours" is a choice of this implementation.
     """
 
     fruit_encoding: str = BasisConfig.fruit_encoding  # BASIS: the same trunk input
@@ -78,7 +76,7 @@ class IQLearnConfig(AgentConfig):
     gradient_steps: int = BasisConfig.irl_gradient_steps  # BASIS irl_gradient_steps
     batch_size: int = BasisConfig.irl_batch_size  # BASIS irl_batch_size; online: half policy
     learning_rate: float = BasisConfig.irl_learning_rate  # BASIS irl_learning_rate (IQ-Learn 1e-4)
-    target_update_interval: int = 0  # measured (module docstring); IQ-Learn users: 4
+    target_update_interval: int = 0  # ours, measured on Fruit (module docstring); users: 4
     max_grad_norm: float = BasisConfig.max_grad_norm  # BASIS
     online: bool | None = None  # None: online iff the problem gives env steps
     num_envs: int = 16  # ours: online envs stepped together (Fruit's batched engine is cheap)
@@ -96,13 +94,12 @@ class IQLearnConfig(AgentConfig):
             raise ValueError("target_update_interval must be >= 0")
 
 
-class IQLearnAgent(Agent):
+class IQLearnAgent(NoPretraining, Agent):
     """IQ-Learn (see the module docstring). Registered as ``iq-learn``."""
 
     name: ClassVar[str] = "iq-learn"
     has_reward: ClassVar[bool] = True
     config_class: ClassVar[type] = IQLearnConfig
-    uses_pretraining: ClassVar[bool] = False
 
     def __init__(self, env_id: str, seed: int, config=None):
         super().__init__(env_id, seed, config)
@@ -111,9 +108,6 @@ class IQLearnAgent(Agent):
         self.fit_log: list[dict] = []
         self.online_used: bool | None = None  # which variant the last fit ran
         self.env_steps_used = 0
-
-    def pretrain_key(self) -> dict:
-        return {}
 
     # ------------------------------------------------------------------ fit
     def _variant(self, problem: IRLProblem) -> tuple[bool, int]:
@@ -141,26 +135,16 @@ class IQLearnAgent(Agent):
         collector = ReplayCollector(problem, num_envs, seed=self.seed) if online else None
         budget = problem.steps_left
         self.net, self.fit_log, self.online_used = net, [], online
-        stats: dict[str, list[float]] = {}
-        with progress_bar(problem.progress, f"{self.name} fit", steps, "updates") as tick:
+        with logged_updates(
+            self.fit_log, steps, progress=problem.progress, description=f"{self.name} fit"
+        ) as record:
             for step in range(steps):
                 if collector is not None:
                     self._collect(collector, budget * (step + 1) // steps, budget, rng)
                 losses = self._update(net, target, optimizer, demos, collector, rng)
                 if target is not None and (step + 1) % cfg.target_update_interval == 0:
                     target.load_state_dict(net.state_dict())
-                for k, v in losses.items():
-                    stats.setdefault(k, []).append(v)
-                if (step + 1) % 100 == 0 or step + 1 == steps:
-                    self.fit_log.append(
-                        {
-                            "step": step + 1,
-                            "env_steps": problem.steps_used,
-                            **{k: float(np.mean(v)) for k, v in stats.items()},
-                        }
-                    )
-                    stats = {}
-                tick(1)
+                record(losses, env_steps=problem.steps_used)
         if collector is not None:
             collector.close()
         self.env_steps_used = problem.steps_used
@@ -192,7 +176,7 @@ class IQLearnAgent(Agent):
         cfg = self.config
         online = collector is not None and collector.buffer.size > 0
         n_expert = cfg.batch_size // 2 if online else cfg.batch_size
-        e = demo_batch(demos, rng, n_expert)
+        e = demos.sample(rng, n_expert)
         obs, actions, next_obs = e["obs"], e["actions"], e["next_obs"]
         not_terminated = e["not_terminated"]
         if online:

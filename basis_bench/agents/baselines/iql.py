@@ -3,7 +3,8 @@ Constraints"), the paper's IQL baseline.
 
 Only the authors' tabular code is public; this is the deep variant written from the paper's
 equations (see :mod:`~basis_bench.agents.baselines.losses` for them). Four networks, each the
-paper's trunk and head of the env with ``|A|`` outputs (:class:`~.common.ActionNet`):
+paper's trunk and head of the env with ``|A|`` outputs
+(:class:`~basis_bench.agents.networks.ActionNet`):
 
 * ``rho``: a behaviour classifier, ``log pi(a|s) = log_softmax(rho(s))[a]``, cross-entropy on
   the demonstrations;
@@ -29,17 +30,18 @@ import numpy as np
 import torch
 from torch import nn
 
-from basis_bench.agents.baselines.common import (
-    act_from_values,
-    build_action_nets,
-    check_problem,
-    demo_batch,
-    resolve_gradient_steps,
-)
 from basis_bench.agents.baselines.losses import iql_losses
 from basis_bench.agents.basis import BasisConfig
+from basis_bench.agents.common import (
+    NoPretraining,
+    act_from_values,
+    batched,
+    build_action_nets,
+    check_problem,
+    resolve_gradient_steps,
+)
 from basis_bench.agents.protocol import Agent, AgentConfig, IRLProblem
-from basis_bench.agents.training import DemoArrays, batched, progress_bar, soft_update
+from basis_bench.agents.training import DemoArrays, logged_updates, soft_update
 
 __all__ = ["IQLAgent", "IQLConfig"]
 
@@ -73,21 +75,17 @@ class IQLConfig(AgentConfig):
             raise ValueError(f"gamma must be in [0, 1), got {self.gamma}")
 
 
-class IQLAgent(Agent):
+class IQLAgent(NoPretraining, Agent):
     """Deep inverse Q-learning (see the module docstring). Registered as ``iql``."""
 
     name: ClassVar[str] = "iql"
     has_reward: ClassVar[bool] = True
     config_class: ClassVar[type] = IQLConfig
-    uses_pretraining: ClassVar[bool] = False
 
     def __init__(self, env_id: str, seed: int, config=None):
         super().__init__(env_id, seed, config)
         self.nets: dict[str, nn.Module] | None = None
         self.fit_log: list[dict] = []
-
-    def pretrain_key(self) -> dict:
-        return {}
 
     def fit(self, problem: IRLProblem) -> None:
         cfg = self.config
@@ -103,20 +101,11 @@ class IQLAgent(Agent):
         steps = resolve_gradient_steps(problem, cfg.gradient_steps)
         rng = np.random.default_rng([self.seed, 3])
         self.nets, self.fit_log = nets, []
-        stats: dict[str, list[float]] = {}
-        with progress_bar(problem.progress, f"{self.name} fit", steps, "updates") as tick:
-            for step in range(steps):
-                losses = self.update(
-                    nets, targets, optimizer, demo_batch(demos, rng, cfg.batch_size)
-                )
-                for k, v in losses.items():
-                    stats.setdefault(k, []).append(v)
-                if (step + 1) % 100 == 0 or step + 1 == steps:
-                    self.fit_log.append(
-                        {"step": step + 1, **{k: float(np.mean(v)) for k, v in stats.items()}}
-                    )
-                    stats = {}
-                tick(1)
+        with logged_updates(
+            self.fit_log, steps, progress=problem.progress, description=f"{self.name} fit"
+        ) as record:
+            for _ in range(steps):
+                record(self.update(nets, targets, optimizer, demos.sample(rng, cfg.batch_size)))
         for net in nets.values():
             net.eval()
 

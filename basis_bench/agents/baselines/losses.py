@@ -8,8 +8,8 @@ bootstrap).
 
 **Behavioural cloning**: :func:`bc_loss`, the cross-entropy of the demonstrated actions.
 
-**IQ-Learn** (Garg et al. 2021, discrete actions, as written in the project's design notes; its
-reference code is not used). Soft value ``V(s) = alpha * logsumexp(Q(s, .) / alpha)``; with
+**IQ-Learn** (Garg et al. 2021, discrete actions, written from the paper; its reference code is
+not used). Soft value ``V(s) = alpha * logsumexp(Q(s, .) / alpha)``; with
 ``y = not_terminated * gamma * V(s')`` the implicit reward is ``r = Q(s, a) - y`` and the
 chi^2-regularised inverse soft-Q loss (to minimise) is
 
@@ -44,7 +44,7 @@ from __future__ import annotations
 import torch
 from torch.nn import functional as F
 
-from basis_bench.agents.basis import soft_value
+from basis_bench.agents.common import soft_value
 
 __all__ = [
     "bc_loss",
@@ -56,7 +56,6 @@ __all__ = [
     "iql_q_target",
     "iql_reward_target",
     "iql_shifted_q_target",
-    "soft_value",
 ]
 
 

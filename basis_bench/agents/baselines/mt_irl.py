@@ -41,9 +41,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from basis_bench.agents.basis import BasisAgent, BasisConfig, _check_suite
+from basis_bench.agents.basis import BasisAgent, BasisConfig
+from basis_bench.agents.common import check_suite
 from basis_bench.agents.protocol import AgentConfig, PretrainingSuite
-from basis_bench.agents.training import DemoArrays, progress_bar
+from basis_bench.agents.training import DemoArrays, logged_updates
 
 __all__ = ["MTIRLConfig", "MultiTaskIRLAgent", "basis_pretrain_updates"]
 
@@ -123,7 +124,6 @@ class MultiTaskIRLAgent(BasisAgent):
     name: ClassVar[str] = "mt-irl"
     has_reward: ClassVar[bool] = True
     config_class: ClassVar[type] = MTIRLConfig
-    uses_pretraining: ClassVar[bool] = True
 
     def __init__(self, env_id: str, seed: int, config=None):
         super().__init__(env_id, seed, config)
@@ -164,7 +164,7 @@ class MultiTaskIRLAgent(BasisAgent):
     # ------------------------------------------------------------------ pre-training
     def pretrain(self, suite: PretrainingSuite) -> None:
         cfg = self.config
-        _check_suite(self, suite)
+        check_suite(self, suite)
         if not suite.has_demonstrations:
             raise ValueError(
                 f"{self.name} pre-trains on expert demonstrations of the pre-training tasks, "
@@ -204,11 +204,15 @@ class MultiTaskIRLAgent(BasisAgent):
         # BASIS's irl_step reads the config: run it under the pre-training's settings.
         phase = dataclasses.replace(cfg, irl_finetune_phi=cfg.pretrain_finetune_phi)
         self.config, self.pretrain_log = phase, []
-        stats: dict[str, list[float]] = {}
         try:
-            with progress_bar(
-                suite.progress, f"{self.name} pre-training", steps, "updates"
-            ) as tick:
+            with logged_updates(
+                self.pretrain_log,
+                steps,
+                progress=suite.progress,
+                description=f"{self.name} pre-training",
+                every=250,
+                counter="updates",
+            ) as record:
                 for step in range(steps):
                     k = step % num_tasks
                     self._irl = {
@@ -219,19 +223,7 @@ class MultiTaskIRLAgent(BasisAgent):
                         "target": target,
                         "optimizer": optimizer,
                     }
-                    size = min(cfg.pretrain_batch_size, len(demos[k]))
-                    batch = demos[k].batch(rng.integers(0, len(demos[k]), size=size))
-                    for name, value in self.irl_step(batch).items():
-                        stats.setdefault(name, []).append(value)
-                    if (step + 1) % 250 == 0 or step + 1 == steps:
-                        self.pretrain_log.append(
-                            {
-                                "updates": step + 1,
-                                **{n: float(np.mean(v)) for n, v in stats.items()},
-                            }
-                        )
-                        stats = {}
-                    tick(1)
+                    record(self.irl_step(demos[k].sample(rng, cfg.pretrain_batch_size)))
         finally:
             self.config, self._irl = cfg, None
         with torch.no_grad():
