@@ -3,7 +3,7 @@
 :class:`FastHighwayEnvFast` / :class:`FastConnectedLaneRoundaboutEnv` are highway-fast-v0 and
 roundabout-v1 on a :class:`~basis_bench.envs.fast_road.FastRoad` with the fast observation, to
 run beside the stock envs.  :func:`measure_highway_speedup` times stock against FastRoad (the
-numbers it gave are in ``docs/decisions.d/fast-road.md``); to rerun it from the repository root::
+numbers it gave are in ``docs/decisions.md``); to rerun it from the repository root::
 
     PYTHONPATH=.:tests python -c "import fast_road_support as s; \\
         print(s.measure_highway_speedup('highway-fast-v0', steps=300, seed=0))"
@@ -104,7 +104,7 @@ def measure_highway_speedup(
          "road_only_steps_per_s", "road_only_ratio",          # FastRoad alone (use_fast_road)
          "identical": bool}                                   # all three traces equal
 
-    The measured numbers are in ``docs/decisions.d/fast-road.md`` (about 4x with the fast
+    The measured numbers are in ``docs/decisions.md`` (about 4x with the fast
     observation, 2.3-2.9x with the road alone, on highway-fast).
     """
     import gymnasium as gym

@@ -33,7 +33,6 @@ from basis_bench.agents.registry import check_agent_class, get_agent_class
 from basis_bench.demos import collect_episodes, load_demonstrations, write_dataset
 from basis_bench.envs import ENV_IDS
 from basis_bench.experts import load_expert, random_policy
-from basis_bench.harness.data import expert_demonstration_source
 
 torch.set_num_threads(1)  # tiny networks: threads only add overhead (and share the machine)
 
@@ -460,20 +459,6 @@ def test_mt_irl_pretrains_each_task_and_records_its_demonstrations(
     assert "irl_gradient_steps" not in agent.pretrain_key()
     again.fit(make_irl_problem(FRUIT, demos_of(FRUIT, demo_root), gradient_steps=0))
     assert torch.allclose(again._irl["w"].detach(), again.net.w.mean(0))  # BASIS's IRL start
-
-
-def test_expert_demonstration_source_stores_and_reuses_datasets(tmp_path):
-    def expert(task):
-        return random_policy(4), {"kind": "random"}
-
-    source = expert_demonstration_source(FRUIT, 2, tmp_path, expert=expert)
-    demos = source(1, 300, None)
-    assert len(demos) == 300 and demos.info.seed == 1002
-    assert set(demos.info.episode_seeds) == {1002 * 1_000_000, 1002 * 1_000_000 + 1}
-    again = source(1, 200, None)
-    assert len(again) == 200 and again.info.data_sha256 == demos.info.data_sha256
-    more = source(1, None, 3)  # more than stored: collected again
-    assert more.n_episodes == 3
 
 
 def test_iq_learn_with_a_target_network(demo_root, tmp_path):

@@ -32,15 +32,10 @@ LAYERS = (
 ROOT_LAYER = 1
 """The layer of ``basis_bench`` itself (its ``__init__`` imports envs, tasks and version)."""
 
-# Named exceptions: imports of another module's private names that this branch cannot remove
-# because the modules belong to other work. {(importer, imported module): why}
+# Named exceptions: imports of another module's private names. {(importer, imported): why}
 PRIVATE_IMPORT_EXCEPTIONS = {
-    # agents/** (another engineer's refactor): BASIS's private helpers shared with the ablations
-    # and the baselines; they belong in a public agents module.
-    ("basis_bench.agents.ablations", "basis_bench.agents.basis"): "agents refactor",
-    ("basis_bench.agents.baselines.common", "basis_bench.agents.basis"): "agents refactor",
-    ("basis_bench.agents.baselines.mt_irl", "basis_bench.agents.basis"): "agents refactor",
-    # envs/fast_road (not this branch's files): the engine's modules share private helpers.
+    # envs/fast_road: one engine split across files along its banners; its helpers are private to
+    # the package (nothing outside it imports them).
     ("basis_bench.envs.fast_road.frame", "basis_bench.envs.fast_road.geometry"): "fast_road",
     ("basis_bench.envs.fast_road.frame", "basis_bench.envs.fast_road.stock_classes"): "fast_road",
     ("basis_bench.envs.fast_road.road", "basis_bench.envs.fast_road.frame"): "fast_road",
@@ -48,7 +43,7 @@ PRIVATE_IMPORT_EXCEPTIONS = {
     ("basis_bench.envs.fast_road.road", "basis_bench.envs.fast_road.stock_classes"): "fast_road",
 }
 
-# Named exceptions: module-level import cycles in files this branch does not own.
+# Named exceptions: module-level import cycles.
 CYCLE_EXCEPTIONS = {
     # envs/fast_road: road imports frame, and frame imports road under TYPE_CHECKING.
     frozenset({"basis_bench.envs.fast_road.frame", "basis_bench.envs.fast_road.road"}),

@@ -216,7 +216,9 @@ def test_fruit_true_reward_matches_the_env(fruit_episodes):
     assert len(obs) == 512 and np.all(features.sum(axis=0) >= 2), "every colour picked"
     np.testing.assert_array_equal(batch_reward_features(obs, actions, next_obs), features)
     rewards = np.concatenate([e.rewards for e in fruit_episodes])
-    np.testing.assert_allclose(m.true_reward_function("BasisFruit-v1", "test")(obs, actions, next_obs), rewards)
+    np.testing.assert_allclose(
+        m.true_reward_function("BasisFruit-v1", "test")(obs, actions, next_obs), rewards
+    )
     train0 = m.true_reward_function("BasisFruit-v1", "train/0")(obs, actions, next_obs)
     np.testing.assert_array_equal(train0, features[:, 0])
 

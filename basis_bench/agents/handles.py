@@ -29,9 +29,9 @@ from basis_bench.agents.protocol import (
 )
 from basis_bench.demos import Demonstrations
 from basis_bench.envs import env_card, load_entry_point, task_space
+from basis_bench.rollouts import irl_env_seed, pretraining_env_seed
 
 __all__ = [
-    "PRETRAIN_SEED_BASE",
     "IRLProblemHandle",
     "PretrainingSuiteHandle",
     "StepCounter",
@@ -41,23 +41,8 @@ __all__ = [
     "pretraining_env_seed",
 ]
 
-PRETRAIN_SEED_BASE = 1_000_000_000
-"""Pre-training env seeds start here (:func:`pretraining_env_seed`), far from the demo and eval
-seed streams of :mod:`basis_bench.demos.collect` (``seed * 1_000_000 + i``)."""
-
 _HIDDEN_INFO = ("reward_features", "task", "rewards")
 """Info keys an agent never sees: the true reward's features, the task, highway-env's terms."""
-
-
-# ====================================================================== seed streams
-def pretraining_env_seed(seed: int) -> int:
-    """The reset seed of run ``seed``'s pre-training envs."""
-    return PRETRAIN_SEED_BASE + int(seed) * 10_000
-
-
-def irl_env_seed(seed: int) -> int:
-    """The reset seed of run ``seed``'s reward-free IRL envs."""
-    return PRETRAIN_SEED_BASE + int(seed) * 10_000 + 5_000
 
 
 # ====================================================================== budgets

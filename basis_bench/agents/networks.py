@@ -21,7 +21,7 @@ stack gives on a 9x9 or 10x10 input; MiniGrid's default 7x7 view gives 64, Basis
 The egocentric default is there because whether the fruit is in front of the agent, which every
 reward and every step of navigation hinges on, is local in the agent's frame but a conjunction
 of direction and a neighbour's colour on the fixed grid (the measurements behind the choice are
-in ``docs/decisions.d/agents.md``).
+in ``docs/decisions.md``).
 
 **Driving** (:class:`DrivingTrunk`): FC(5, 256) - ReLU applied to each of the 5 observed vehicles
 (the rows of the 5x5 Kinematics observation), flattened to 1280 features.

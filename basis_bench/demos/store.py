@@ -101,7 +101,7 @@ NAMESPACE = "basis-bench"
 DATASET_VERSION = 1
 """The version of the default dataset ids (``...-v1``). Bumped whenever what a default id
 holds changes; ids of an earlier version refuse to load (the versions are listed in
-``docs/decisions.d/data.md``)."""
+``docs/decisions.md``)."""
 
 RECORD_KEY = "basis_bench"
 """The key of basis-bench's record in Minari's ``metadata.json``."""

@@ -99,9 +99,7 @@ def load_expert(
     return QPolicy(q_function, temperature)
 
 
-def expert_description(
-    env_id: str, temperature: float | None | str = DEFAULT, **settings
-) -> dict:
+def expert_description(env_id: str, temperature: float | None | str = DEFAULT, **settings) -> dict:
     """What a dataset records of a demonstrator (the :data:`EXPERT_IDENTITY` fields that apply),
     read from the card and the expert's provenance file without loading the expert."""
     if temperature == DEFAULT:

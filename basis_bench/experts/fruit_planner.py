@@ -144,7 +144,11 @@ class PlannerFactory:
 
     @staticmethod
     def identity(env_id: str, settings: dict) -> dict:
-        return {"kind": "planner", "module": __name__, "gamma": settings.get("gamma", PLANNER_GAMMA)}
+        return {
+            "kind": "planner",
+            "module": __name__,
+            "gamma": settings.get("gamma", PLANNER_GAMMA),
+        }
 
 
 PLANNER = PlannerFactory()

@@ -63,19 +63,7 @@ def resolve_agent(spec: str) -> type:
         return check_agent_class(getattr(module, attribute), f"agent {spec!r}")
     if ":" in spec and os.getcwd() not in sys.path and "" not in sys.path:
         sys.path.insert(0, os.getcwd())
-    if ":" not in spec and spec not in available_agents():
-        baselines = _baselines()
-        if spec in baselines:  # written but not registered yet: resolve it by its path
-            return check_agent_class(get_agent_class(baselines[spec]), f"agent {spec!r}")
     return get_agent_class(spec)
-
-
-def _baselines() -> dict:
-    try:
-        from basis_bench.agents.baselines import BASELINES
-    except ImportError:
-        return {}
-    return dict(BASELINES)
 
 
 def expand_agents(names, *, optional: bool = False) -> tuple[list[str], list[str]]:
@@ -87,7 +75,7 @@ def expand_agents(names, *, optional: bool = False) -> tuple[list[str], list[str
     agents: list[str] = []
     skipped: list[str] = []
     for name in names:
-        candidates = [*available_agents(), *_baselines()] if name == "*" else [name]
+        candidates = list(available_agents()) if name == "*" else [name]
         for candidate in candidates:
             if candidate in agents:
                 continue

@@ -126,7 +126,7 @@ class SweepSpec:
         envs: environment ids.
         demos: demonstration counts (transitions).
         seeds: run seeds; seed ``s`` selects the demo, eval and pre-training seed streams of
-            ``s`` (disjoint from one another, see :mod:`basis_bench.demos.collect`).
+            ``s`` (disjoint from one another, see :mod:`basis_bench.rollouts`).
         budgets: per-env budget overrides (default: the env card's ``paper`` budgets).
         eval_episodes: evaluation-stream episodes for the policy returns (agent, expert, random).
         heldout_episodes: expert episodes of the evaluation stream whose transitions score the

@@ -32,6 +32,7 @@ __all__ = [
     "true_reward_function",
 ]
 
+
 def _weights(weights) -> np.ndarray:
     if hasattr(weights, "weight_vector"):
         weights = weights.weight_vector()

@@ -27,7 +27,7 @@ another.
 with its gradient: the objective exactly as written, a function of ``Q`` alone. With ``k > 0``
 it comes from a copy of ``Q`` refreshed every ``k`` steps, without gradient (the setting
 IQ-Learn's users report, ``k = 4``). The default was chosen on Fruit, where ``k = 4`` did worse
-online (``docs/decisions.d/agents.md``).
+online (``docs/decisions.md``).
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ optionally :func:`use_fast_observation` on the env's observation type (after
 Why: highway-env's simulation (neighbour search, the IDM/MOBIL decision code, lane lookup,
 collision checks) and its pandas observation are most of the cost of a driving env step; a
 FastRoad with the fast observation runs highway-fast and roundabout-v1 about 4x faster
-(measurements: ``docs/decisions.d/fast-road.md``).
+(measurements: ``docs/decisions.md``).
 
 Modules: :mod:`~.stock_digest` (the stock code reproduced, and the check that it is the installed
 one), :mod:`~.geometry` (lane geometry estimates, :class:`FastRoadNetwork`), :mod:`~.stock_classes`
