@@ -18,7 +18,7 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "basis_bench"
 
 LAYERS = (
-    {"tasks", "budgets", "io", "version", "provenance", "arguments"},
+    {"tasks", "budgets", "io", "version", "provenance", "arguments", "progress"},
     {"envs"},
     {"rollouts"},
     {"experts", "metrics"},

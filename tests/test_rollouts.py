@@ -70,9 +70,9 @@ def test_the_seed_map_values():
         pretraining_env_seed(-1)
 
 
-def test_the_agents_streams_are_the_protocols():
-    """The pre-training and IRL env seeds the agents' protocol uses today are these."""
-    from basis_bench.agents.protocol import make_pretraining_suite
+def test_the_agents_handles_use_these_streams():
+    """The harness's pre-training suites and IRL problems are seeded from these streams."""
+    from basis_bench.agents import make_pretraining_suite
 
     for seed in (0, 3, 999):
         assert make_pretraining_suite(FRUIT, 0, seed).seed == pretraining_env_seed(seed)

@@ -28,7 +28,6 @@ from typing import ClassVar
 
 import numpy as np
 import torch
-from torch import nn
 from torch.nn import functional as F
 
 from basis_bench.agents.basis import (
@@ -50,7 +49,7 @@ from basis_bench.agents.common import (
 )
 from basis_bench.agents.networks import QNet
 from basis_bench.agents.protocol import Agent, AgentConfig, IRLProblem
-from basis_bench.agents.training import DemoArrays, logged_updates, soft_update
+from basis_bench.agents.training import DemoArrays, gradient_step, logged_updates, soft_update
 from basis_bench.envs import task_space
 
 __all__ = ["BasisNoPretrainAgent", "BasisNoSFAgent", "NoSFConfig", "QNet"]
@@ -126,10 +125,7 @@ class BasisNoSFAgent(MultiTaskPretraining, Agent):
             )
             y = b["rewards"] + cfg.gamma * (1.0 - b["terminated"]) * value
         loss = F.mse_loss(q, y)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
-        optimizer.step()
+        gradient_step(optimizer, loss, net.parameters(), cfg.max_grad_norm)
         soft_update(target, net, cfg.target_tau)
         return {"q_loss": loss.item()}
 
@@ -153,10 +149,7 @@ class BasisNoSFAgent(MultiTaskPretraining, Agent):
                 b = demos.sample(rng, cfg.irl_batch_size)
                 logits = net(b["obs"], code.expand(len(b["actions"]), -1)) / cfg.irl_bc_temperature
                 loss = F.cross_entropy(logits, b["actions"])
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
-                optimizer.step()
+                gradient_step(optimizer, loss, net.parameters(), cfg.max_grad_norm)
                 accuracy = (logits.argmax(1) == b["actions"]).float().mean()
                 record({"bc_loss": loss.item(), "accuracy": accuracy.item()})
         net.eval()

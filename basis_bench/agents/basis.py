@@ -77,10 +77,11 @@ from basis_bench.agents.training import (
     LossLog,
     MultiTaskCollector,
     ReplayBuffer,
+    gradient_step,
     linear_schedule,
     logged_updates,
-    progress_bar,
     soft_update,
+    step_progress,
 )
 
 __all__ = [
@@ -248,7 +249,7 @@ class MultiTaskPretraining:
         total, updates, debt = suite.steps_left, 0, 0.0
         self.pretrain_log = []
         log = LossLog(self.pretrain_log)
-        with progress_bar(suite.progress, f"{self.name} pre-training", total, "env steps") as tick:
+        with step_progress(suite.progress, f"{self.name} pre-training", total, "env steps") as tick:
             while suite.steps_left >= num_envs:
                 epsilon = linear_schedule(
                     cfg.epsilon_start,
@@ -388,10 +389,7 @@ class BasisAgent(MultiTaskPretraining, Agent):
             + cfg.reward_loss_weight * reward_loss
             + cfg.itd_loss_weight * td
         )
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
-        optimizer.step()
+        gradient_step(optimizer, loss, net.parameters(), cfg.max_grad_norm)
         soft_update(target, net, cfg.target_tau)
         return {"q_loss": q_loss.item(), "reward_loss": reward_loss.item(), "itd_loss": td.item()}
 
@@ -485,11 +483,8 @@ class BasisAgent(MultiTaskPretraining, Agent):
         else:
             td = itd_loss(psi_a, phi_a, next_term, cfg.gamma, batch["not_terminated"])
         loss = bc + cfg.irl_itd_weight * td
-        irl["optimizer"].zero_grad(set_to_none=True)
-        loss.backward()
         params = [p for g in irl["optimizer"].param_groups for p in g["params"]]
-        nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
-        irl["optimizer"].step()
+        gradient_step(irl["optimizer"], loss, params, cfg.max_grad_norm)
         soft_update(target, psi_net, cfg.irl_target_tau)
         accuracy = (logits.argmax(1) == batch["actions"]).float().mean()
         return {"bc_loss": bc.item(), "itd_loss": td.item(), "accuracy": accuracy.item()}

@@ -10,7 +10,7 @@ batches, schedules, progress bars and loss logs.
   action, for BC and ITD, and uniform batches of them.
 * :class:`LossLog` and :func:`logged_updates`: the window means of the losses that every agent
   logs (``fit_log``, ``pretrain_log``), with a progress bar.
-* :func:`soft_update`, :func:`linear_schedule`, :func:`progress_bar`.
+* :func:`soft_update`, :func:`linear_schedule`, :func:`step_progress`.
 """
 
 from __future__ import annotations
@@ -21,20 +21,14 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
+from rich.progress import TextColumn
 from torch import nn
 
 from basis_bench.agents.common import obs_spec
 from basis_bench.agents.networks import observation_tensor
 from basis_bench.agents.protocol import IRLProblem, PretrainingSuite
 from basis_bench.demos import Demonstrations
+from basis_bench.progress import progress_bar
 
 __all__ = [
     "DemoArrays",
@@ -42,9 +36,10 @@ __all__ = [
     "MultiTaskCollector",
     "ReplayBuffer",
     "ReplayCollector",
+    "gradient_step",
     "linear_schedule",
     "logged_updates",
-    "progress_bar",
+    "step_progress",
     "soft_update",
 ]
 
@@ -63,19 +58,22 @@ def linear_schedule(start: float, end: float, fraction: float, progress: float) 
     return start + (end - start) * min(1.0, progress / fraction)
 
 
+def gradient_step(
+    optimizer: torch.optim.Optimizer, loss: torch.Tensor, parameters, max_norm: float
+):
+    """One optimiser step on ``loss``, the gradient norm of ``parameters`` clipped to
+    ``max_norm``."""
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    nn.utils.clip_grad_norm_(parameters, max_norm)
+    optimizer.step()
+
+
 @contextlib.contextmanager
-def progress_bar(enabled: bool, description: str, total: int, unit: str = "steps"):
+def step_progress(enabled: bool, description: str, total: int, unit: str = "steps"):
     """A rich progress bar (a no-op when not ``enabled``); yields ``advance(n, **status)``."""
-    columns = (
-        TextColumn("[progress.description]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn(unit),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        TextColumn("{task.fields[status]}"),
-    )
-    with Progress(*columns, disable=not enabled, transient=False) as bar:
+    status = TextColumn("{task.fields[status]}")
+    with progress_bar(status, unit=unit, enabled=enabled) as bar:
         task = bar.add_task(description, total=total, status="")
 
         def advance(n: int = 1, **status) -> None:
@@ -127,7 +125,7 @@ def logged_updates(
     done, **extra, **means}`` and shown on the bar.
     """
     log, done = LossLog(rows), 0
-    with progress_bar(progress, description, steps, "updates") as advance:
+    with step_progress(progress, description, steps, "updates") as advance:
 
         def record(losses: Mapping[str, float], **extra) -> None:
             nonlocal done

@@ -10,16 +10,9 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 
 from basis_bench.envs import task_space
+from basis_bench.progress import progress_bar
 from basis_bench.rollouts import Episode, Policy, as_callable, episode_seed, rollout, run_episodes
 from basis_bench.tasks import TaskSpec
 
@@ -110,13 +103,5 @@ def _is_int(value) -> bool:
     return isinstance(value, int | np.integer) and not isinstance(value, bool)
 
 
-def _progress_bar(enabled: bool) -> Progress:
-    return Progress(
-        TextColumn("[progress.description]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("transitions"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        disable=not enabled,
-    )
+def _progress_bar(enabled: bool):
+    return progress_bar(unit="transitions", enabled=enabled)

@@ -27,14 +27,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 
 from basis_bench.harness.agents import resolve_agent
 from basis_bench.harness.backends import check_backend, init_worker, run_groups
@@ -50,6 +42,7 @@ from basis_bench.harness.records import (
 )
 from basis_bench.harness.spec import Cell, SweepError, SweepSpec
 from basis_bench.io import atomic_write_json
+from basis_bench.progress import progress_bar
 
 __all__ = ["SweepResult", "plan_sweep", "prepare", "run_sweep", "sweep_name"]
 
@@ -201,16 +194,7 @@ class _Display:
     """The sweep's progress: a bar over cells and a line per running cell."""
 
     def __init__(self, console: Console, total: int, done: int, enabled: bool):
-        self.progress = Progress(
-            TextColumn("[progress.description]{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeElapsedColumn(),
-            TimeRemainingColumn(),
-            console=console,
-            disable=not enabled,
-            transient=False,
-        )
+        self.progress = progress_bar(enabled=enabled, console=console)
         self.console = console
         self.sweep = self.progress.add_task("sweep (cells)", total=total, completed=done)
         self.running: dict[str, int] = {}

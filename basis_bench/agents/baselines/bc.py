@@ -28,7 +28,7 @@ from basis_bench.agents.common import (
     resolve_gradient_steps,
 )
 from basis_bench.agents.protocol import Agent, AgentConfig, IRLProblem
-from basis_bench.agents.training import DemoArrays, logged_updates
+from basis_bench.agents.training import DemoArrays, gradient_step, logged_updates
 
 __all__ = ["BCAgent", "BCConfig"]
 
@@ -82,10 +82,7 @@ class BCAgent(NoPretraining, Agent):
                 b = demos.sample(rng, cfg.batch_size)
                 logits = net(b["obs"])
                 loss = bc_loss(logits, b["actions"])
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
-                optimizer.step()
+                gradient_step(optimizer, loss, net.parameters(), cfg.max_grad_norm)
                 accuracy = (logits.argmax(1) == b["actions"]).float().mean()
                 record({"bc_loss": loss.item(), "accuracy": accuracy.item()})
         net.eval()

@@ -53,7 +53,7 @@ from basis_bench.agents.common import (
 )
 from basis_bench.agents.networks import observation_tensor
 from basis_bench.agents.protocol import Agent, AgentConfig, IRLProblem
-from basis_bench.agents.training import DemoArrays, ReplayCollector, logged_updates
+from basis_bench.agents.training import DemoArrays, ReplayCollector, gradient_step, logged_updates
 
 __all__ = ["IQLearnAgent", "IQLearnConfig"]
 
@@ -205,10 +205,7 @@ class IQLearnAgent(NoPretraining, Agent):
             regularise_all=cfg.regularise_all,
         )
         loss = terms["expert"] + terms["value"] + terms["chi2"]
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
-        optimizer.step()
+        gradient_step(optimizer, loss, net.parameters(), cfg.max_grad_norm)
         with torch.no_grad():
             accuracy = (q[expert].argmax(1) == actions[expert]).float().mean()
             expert_reward = -terms["expert"]
