@@ -51,7 +51,6 @@ class DQNConfig:
     gamma: float = 0.9
     target_update_every: int = 500  # gradient steps
     n_step: int = 1  # rewards summed before bootstrapping (1: plain one-step targets)
-    updates_per_step: int = 1  # gradient steps per vector-env step
     learning_starts: int = 2_000
     epsilon_start: float = 1.0
     epsilon_end: float = 0.05
@@ -339,7 +338,7 @@ def train_dqn(env_id: str, config: DQNConfig, run_dir: Path, quiet: bool = False
             obs = next_obs
             step += n
 
-            for _ in range(config.updates_per_step if stored >= config.learning_starts else 0):
+            if stored >= config.learning_starts:  # one gradient step per vector-env step
                 _update(q, target, optimiser, buffer, min(stored, config.buffer_size), config, rng)
                 updates += 1
                 if updates % config.target_update_every == 0:
