@@ -4,7 +4,10 @@
 module                      what
 ==========================  ====================================================================
 :mod:`.value`               expected value difference, normalised score (true returns)
-:mod:`.reward`              reward MSE (the paper's), Pearson correlation, EPIC distance
+:mod:`.reward`              reward MSE (the paper's), Pearson correlation, affine MSE, EPIC
+                            distance, and all of them on a coverage set (:func:`reward_scores`)
+:mod:`.coverage`            a fixed, agent-independent coverage set of transitions
+:mod:`.reference_rewards`   reference rows: constant, true, pre-training, equal-weight, random
 :mod:`.true_reward`         true rewards as functions of ``(obs, actions, next_obs)`` for EPIC
 :mod:`.behaviour`           fruit colour shares, lane occupancy, TV distance, feature gap
 :mod:`.aggregate`           mean/std over seeds, IQM, stratified-bootstrap CIs, P(X > Y)
@@ -19,6 +22,13 @@ Typical use, with ``expert`` and ``agent`` lists of evaluation-seed
     obs, acts, next_obs, _ = episode_transitions(expert + agent)
     epic = epic_distance(true_reward_function("BasisFruit-v1", "test"), inferred_reward_fn,
                          coverage_states=next_obs, actions=4, gamma=0.99, seed=0)
+
+Scores comparable across agents, on one coverage set, with the reference rows beside them::
+
+    coverage = collect_coverage("BasisFruit-v1", "test", seed=0, episodes_per_source=4)
+    scores = reward_scores(inferred_reward_fn, None, coverage)  # None: the coverage task's
+    rows = {name: reward_scores(fn, None, coverage)
+            for name, fn in reference_rewards("BasisFruit-v1", "test", coverage).items()}
 """
 
 from basis_bench.metrics.aggregate import (
@@ -42,17 +52,30 @@ from basis_bench.metrics.behaviour import (
     lane_occupancy_distance,
     total_variation_distance,
 )
+from basis_bench.metrics.coverage import (
+    RANDOM_SOURCE,
+    Coverage,
+    collect_coverage,
+    coverage_from_episodes,
+    coverage_policies,
+    expert_source,
+)
+from basis_bench.metrics.reference_rewards import random_network_reward, reference_rewards
 from basis_bench.metrics.reward import (
     EpicEstimate,
     RewardError,
     RewardFn,
+    RewardScores,
     canonicalize_tabular,
     epic_distance,
     epic_distance_tabular,
     is_constant,
+    reward_affine_fit,
+    reward_affine_mse,
     reward_error,
     reward_mse,
     reward_pearson,
+    reward_scores,
     sample_canonicalize,
 )
 from basis_bench.metrics.true_reward import (
@@ -70,18 +93,25 @@ from basis_bench.metrics.value import (
 __all__ = [
     "DEFAULT_RESAMPLES",
     "FRUIT_TERMS",
+    "RANDOM_SOURCE",
+    "Coverage",
     "EpicEstimate",
     "Interval",
     "MeanStd",
     "RewardError",
     "RewardFn",
+    "RewardScores",
     "Shares",
     "ValueSummary",
     "canonicalize_tabular",
-    "episode_transitions",
+    "collect_coverage",
+    "coverage_from_episodes",
+    "coverage_policies",
     "epic_distance",
     "epic_distance_tabular",
+    "episode_transitions",
     "expected_value_difference",
+    "expert_source",
     "feature_expectation_gap",
     "feature_expectations",
     "fruit_colour_shares",
@@ -96,9 +126,14 @@ __all__ = [
     "normalised_score",
     "probability_of_improvement",
     "probability_of_improvement_ci",
+    "random_network_reward",
+    "reference_rewards",
+    "reward_affine_fit",
+    "reward_affine_mse",
     "reward_error",
     "reward_mse",
     "reward_pearson",
+    "reward_scores",
     "sample_canonicalize",
     "total_variation_distance",
     "true_reward_function",

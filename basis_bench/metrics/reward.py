@@ -11,6 +11,14 @@ Three measures, from the crudest to the most principled:
 * :func:`epic_distance` (sample-based) and :func:`epic_distance_tabular` (exact): the EPIC
   pseudometric of Gleave et al. 2020, "Quantifying differences in reward functions" (ICLR 2021,
   arXiv:2006.13900), invariant to positive scaling and potential shaping.
+* :func:`reward_affine_mse`: the MSE left after the best fit ``a * r_hat + b`` (``a >= 0``) to
+  ``r``, over ``var(r)``: invariant to positive scaling and offsets, 0 perfect, 1 no better
+  than a constant.
+
+:func:`reward_scores` computes all of them on one fixed, agent-independent coverage set of
+transitions (:class:`~basis_bench.metrics.coverage.Coverage`), so that scores are comparable
+across agents, and a trivial reward scores worse than the true one; compare against the
+reference rewards of :mod:`basis_bench.metrics.reference_rewards`.
 
 **Constant rewards** (Pearson correlation undefined: zero variance). A reward counts as
 constant when its standard deviation is at most ``1e-10`` times its largest absolute value (for
@@ -28,7 +36,8 @@ Non-finite inputs (NaN, inf) are always refused with a ``ValueError``.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -40,17 +49,24 @@ from basis_bench.metrics._checks import (
     same_length,
 )
 
+if TYPE_CHECKING:
+    from basis_bench.metrics.coverage import Coverage
+
 __all__ = [
     "EpicEstimate",
     "RewardError",
     "RewardFn",
+    "RewardScores",
     "canonicalize_tabular",
     "epic_distance",
     "epic_distance_tabular",
     "is_constant",
+    "reward_affine_fit",
+    "reward_affine_mse",
     "reward_error",
     "reward_mse",
     "reward_pearson",
+    "reward_scores",
     "sample_canonicalize",
 ]
 
@@ -142,6 +158,49 @@ def reward_pearson(r_hat, r, *, on_constant: str = "define") -> float:
             return float("nan")
         raise ValueError(f"{which} is constant, so its Pearson correlation is undefined")
     return _pearson(inferred, true)
+
+
+def reward_affine_fit(r_hat, r) -> tuple[float, float, float]:
+    """The least-squares fit ``r ~ a * r_hat + b`` with ``a >= 0``: ``(a, b, affine_mse)``.
+
+    ``affine_mse = mean((r - a * r_hat - b)^2) / var(r)``, the share of the true reward's
+    variance that the best positively scaled and shifted ``r_hat`` leaves unexplained: **0** is
+    perfect up to positive scaling and offset, **1** no better than a constant (``a = 0``,
+    ``b = mean(r)``). Where the correlation is positive this is ``1 - rho^2``. The slope is
+    constrained to ``a >= 0`` because an IRL reward is defined up to *positive* scaling only:
+    ``-r`` asks for the opposite behaviour, so it scores 1, not 0 (an unconstrained fit would
+    score it 0). Invariant to ``r_hat -> c * r_hat + d`` for ``c > 0``, not to shaping.
+
+    Constant rewards follow the module's rule, consistently with :func:`reward_pearson`: a
+    constant ``r_hat`` (correlation 0) gets ``a = 0``, ``b = mean(r)``, ``affine_mse = 1``; a
+    constant ``r`` against a non-constant ``r_hat`` gets 1 too (correlation 0 by the rule, so no
+    explained variance); both constant agree, 0. Never NaN.
+    """
+    inferred = finite_vector(r_hat, "r_hat", min_size=2)
+    true = finite_vector(r, "r", min_size=2)
+    same_length(inferred, true, "r_hat", "r")
+    const_hat, const_true = is_constant(inferred), is_constant(true)
+    mean_true = float(np.mean(true))
+    if const_hat or const_true:
+        return 0.0, mean_true, 0.0 if (const_hat and const_true) else 1.0
+    d_hat = inferred - np.mean(inferred)
+    d_true = true - mean_true
+    slope = float(np.mean(d_hat * d_true) / np.mean(d_hat * d_hat))
+    if not slope > 0.0:  # the best non-negative slope is 0: a constant
+        return 0.0, mean_true, 1.0
+    offset = float(mean_true - slope * np.mean(inferred))
+    residual = true - (slope * inferred + offset)
+    ratio = float(np.mean(residual * residual) / np.mean(d_true * d_true))
+    return slope, offset, float(np.clip(ratio, 0.0, 1.0))
+
+
+def reward_affine_mse(r_hat, r) -> float:
+    """The normalised MSE after the best affine fit ``a * r_hat + b`` (``a >= 0``) to ``r``.
+
+    0 = perfect up to positive scaling and offset, 1 = no better than a constant; see
+    :func:`reward_affine_fit`.
+    """
+    return reward_affine_fit(r_hat, r)[2]
 
 
 @dataclass(frozen=True)
@@ -526,4 +585,143 @@ def epic_distance(
         n_mean_samples=n_mean_samples,
         actions_enumerated=enumerated,
         gamma=gamma,
+    )
+
+
+# ====================================================================== scores on a coverage set
+@dataclass(frozen=True)
+class RewardScores:
+    """Every reward-recovery score of one inferred reward on one coverage set.
+
+    See :func:`reward_scores`. ``epic``, ``pearson`` and ``affine_mse`` are invariant to
+    positive scaling and offsets of the inferred reward (EPIC also to potential shaping);
+    ``mse`` is the paper's raw reward loss, which is not.
+    """
+
+    epic: float
+    """EPIC distance in ``[0, 1]``: 0 equivalent, ``sqrt(1/2) ~ 0.707`` uncorrelated, 1 ``-r``."""
+    pearson: float
+    """Pearson correlation of ``r_hat`` and ``r`` over the coverage transitions, in ``[-1, 1]``."""
+    affine_mse: float
+    """MSE after the best fit ``a * r_hat + b`` (``a >= 0``), over ``var(r)``: 0 perfect, 1 no
+    better than a constant (:func:`reward_affine_fit`)."""
+    mse: float
+    """**Raw** MSE ``mean (r_hat - r)^2`` (the paper's reward loss): scale- and shift-dependent."""
+    affine_scale: float
+    """The fitted ``a >= 0`` of ``affine_mse``."""
+    affine_offset: float
+    """The fitted ``b`` of ``affine_mse``."""
+    epic_pearson: float
+    """Correlation of the canonicalised rewards, ``epic = sqrt((1 - epic_pearson) / 2)``."""
+    constant_inferred: bool
+    """``r_hat`` was constant on the coverage transitions: ``pearson`` 0, ``affine_mse`` 1."""
+    constant_true: bool
+    """The true reward was constant on the coverage transitions."""
+    n: int
+    """Coverage transitions scored."""
+    n_mean_samples: int
+    """EPIC's state pairs for the canonicalisation's expectations."""
+    epic_transitions: int
+    """Coverage transitions in EPIC's Pearson step (``n`` unless subsampled)."""
+    gamma: float
+    seed: int
+
+    def as_dict(self) -> dict:
+        """A JSON-ready dict of every field."""
+        return asdict(self)
+
+
+def reward_scores(
+    inferred: RewardFn,
+    true_fn: RewardFn | None,
+    coverage: Coverage,
+    *,
+    gamma: float = 0.99,
+    n_mean_samples: int = 16,
+    epic_transitions: int | None = None,
+    seed: int = 0,
+    batch_size: int = 65536,
+) -> RewardScores:
+    """Score an inferred reward against the true one on a fixed coverage set of transitions.
+
+    All four scores are taken on the **same** transitions, the coverage set's ``(obs, actions,
+    next_obs)`` (e.g. :func:`~basis_bench.metrics.coverage.collect_coverage`: a documented
+    mixture of the test expert, every pre-training expert and the random policy, none of them
+    the agent's), so scores of different agents are comparable and a reward that only separates
+    expert transitions from each other does not look good:
+
+    * ``epic``: :func:`epic_distance` with ``transitions`` = the coverage transitions and the
+      canonicalisation's coverage states ``S, S'`` drawn (seeded) from the coverage set's next
+      observations, actions enumerated over all ``coverage.n_actions``. Every reward is thus
+      only ever evaluated at next states the coverage set logged, which a driving true reward
+      (known on logged states only) requires. Deterministic given ``seed``.
+    * ``pearson``: :func:`reward_pearson` of ``r_hat`` and ``r`` on the coverage transitions.
+    * ``affine_mse``: :func:`reward_affine_mse`, the MSE after the best fit ``a * r_hat + b``
+      (least squares, ``a >= 0``) **normalised by the true reward's variance**: 0 = perfect up
+      to positive scaling and offset, 1 = no better than a constant.
+    * ``mse``: the paper's raw :func:`reward_mse`, kept for comparison with the paper; it
+      depends on the scale and offset of ``r_hat`` (predicting 0 can score like a learned
+      reward), so do not rank agents by it.
+
+    **Constant inferred reward** (the correlation is undefined): reported as the worst value,
+    consistently and never NaN: ``pearson`` 0, ``affine_mse`` 1, ``epic`` as the estimator's
+    constant rule gives it, ``sqrt(1/2) ~ 0.707`` (the distance of an uncorrelated reward; a
+    reward that is pure potential shaping also canonicalises to a constant and gets it).
+
+    Arguments:
+        inferred: the inferred reward, ``inferred(obs, actions, next_obs) -> (B,)``.
+        true_fn: the true reward as a function; ``None`` uses
+            ``coverage.reward_function()`` (the coverage task's true reward, from the env's
+            features function or the logged features).
+        coverage: the :class:`~basis_bench.metrics.coverage.Coverage` set.
+        gamma: the discount of EPIC's canonicalisation (the harness's ``GAMMA``, 0.99).
+        n_mean_samples: EPIC's state pairs ``M`` (see :func:`epic_distance`; 16 as the
+            harness had it). EPIC costs about ``2 N M n_actions`` reward evaluations for ``N``
+            transitions: ~0.66M on a 5120-transition Fruit set, seconds for numpy rewards, more
+            for a network on a CPU.
+        epic_transitions: if set (and below ``N``), EPIC's Pearson step uses this many coverage
+            transitions drawn without replacement by ``seed`` (the same ones for every reward
+            scored with that seed), to bound its cost; the other scores always use all ``N``.
+        seed: seeds EPIC's draws (coverage states, and the subsample).
+        batch_size: rows per call of a reward function.
+    """
+    if true_fn is None:
+        true_fn = coverage.reward_function()
+    obs, actions, next_obs = coverage.obs, coverage.actions, coverage.next_obs
+    r_hat = _evaluate(inferred, obs, actions, next_obs, batch_size)
+    r = _evaluate(true_fn, obs, actions, next_obs, batch_size)
+    error = reward_error(r_hat, r)
+    slope, offset, affine = reward_affine_fit(r_hat, r)
+    rows = slice(None)
+    if epic_transitions is not None:
+        check_positive_int(epic_transitions, "epic_transitions")
+        if epic_transitions < len(actions):
+            picker = np.random.default_rng([int(seed), 0x65706963])  # "epic", apart from EPIC's
+            rows = np.sort(picker.choice(len(actions), epic_transitions, replace=False))
+    estimate = epic_distance(
+        true_fn,
+        inferred,
+        coverage_states=next_obs,
+        actions=int(coverage.n_actions),
+        gamma=gamma,
+        transitions=(obs[rows], actions[rows], next_obs[rows]),
+        n_mean_samples=n_mean_samples,
+        seed=seed,
+        batch_size=batch_size,
+    )
+    return RewardScores(
+        epic=estimate.distance,
+        pearson=error.pearson,
+        affine_mse=affine,
+        mse=error.mse,
+        affine_scale=slope,
+        affine_offset=offset,
+        epic_pearson=estimate.pearson,
+        constant_inferred=error.constant_inferred,
+        constant_true=error.constant_true,
+        n=error.n,
+        n_mean_samples=estimate.n_mean_samples,
+        epic_transitions=estimate.n_transitions,
+        gamma=estimate.gamma,
+        seed=int(seed),
     )
