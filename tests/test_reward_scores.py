@@ -10,6 +10,7 @@ import basis_bench  # noqa: F401  (registers the envs)
 from basis_bench import metrics as m
 from basis_bench.demos import collect_episodes
 from basis_bench.experts import random_policy
+from basis_bench.harness.coverage import collect_coverage
 
 FRUIT = "BasisFruit-v1"
 HIGHWAY = "BasisHighway-v0"
@@ -18,7 +19,7 @@ HIGHWAY = "BasisHighway-v0"
 @pytest.fixture(scope="module")
 def fruit():
     """A small Fruit coverage set: 2 episodes per source, 5 sources, 2560 transitions."""
-    return m.collect_coverage(FRUIT, "test", 0, 2)
+    return collect_coverage(FRUIT, "test", 0, 2)
 
 
 @pytest.fixture(scope="module")
@@ -160,7 +161,7 @@ def test_epic_subsample_is_seeded(fruit, fruit_rows):
 # ====================================================================== driving
 def test_driving_coverage_logs_every_tasks_features_and_rows_compute():
     policy = random_policy(5)
-    coverage = m.collect_coverage(HIGHWAY, "test", 0, 1, policies={"random": policy})
+    coverage = collect_coverage(HIGHWAY, "test", 0, 1, policies={"random": policy})
     reference = collect_episodes(
         HIGHWAY, "test", policy, episodes=1, seed=0, kind="eval", progress=False
     )[0]

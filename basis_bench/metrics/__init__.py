@@ -25,7 +25,7 @@ Typical use, with ``expert`` and ``agent`` lists of evaluation-seed
 
 Scores comparable across agents, on one coverage set, with the reference rows beside them::
 
-    coverage = collect_coverage("BasisFruit-v1", "test", seed=0, episodes_per_source=4)
+    coverage = basis_bench.harness.coverage.collect_coverage("BasisFruit-v1", "test", 0, 4)
     scores = reward_scores(inferred_reward_fn, None, coverage)  # None: the coverage task's
     rows = {name: reward_scores(fn, None, coverage)
             for name, fn in reference_rewards("BasisFruit-v1", "test", coverage).items()}
@@ -55,9 +55,7 @@ from basis_bench.metrics.behaviour import (
 from basis_bench.metrics.coverage import (
     RANDOM_SOURCE,
     Coverage,
-    collect_coverage,
     coverage_from_episodes,
-    coverage_policies,
     expert_source,
 )
 from basis_bench.metrics.reference_rewards import random_network_reward, reference_rewards
@@ -104,9 +102,7 @@ __all__ = [
     "Shares",
     "ValueSummary",
     "canonicalize_tabular",
-    "collect_coverage",
     "coverage_from_episodes",
-    "coverage_policies",
     "epic_distance",
     "epic_distance_tabular",
     "episode_transitions",

@@ -6,7 +6,7 @@ task does not reward. Metrics taken on an agent's own rollouts are not comparabl
 A :class:`Coverage` set fixes the transitions instead: the same for every agent of a cell, and
 holding behaviour that separates the tasks.
 
-**The mixture** (:func:`coverage_policies`, collected by :func:`collect_coverage`): the same
+**The mixture** (collected by :func:`basis_bench.harness.coverage.collect_coverage`): the same
 number of episodes from each of these sources, all acting in the env of the **scored task** (so
 every transition's logged ``rewards`` and ``reward_features`` are that task's):
 
@@ -25,13 +25,13 @@ envs (K = 10). :meth:`Coverage.source_shares` reports the shares of a set;
 :attr:`Coverage.source_index` says which source each transition came from.
 
 **Seeds.** Every source collects episodes ``0 .. n-1`` of the ``"eval"`` seed stream of
-``seed`` (:func:`~basis_bench.demos.episode_seed`), which no demonstration dataset uses; all
+``seed`` (:func:`~basis_bench.rollouts.episode_seed`), which no demonstration dataset uses; all
 sources start from the same states, and the ``expert/test`` episodes are the evaluation-stream
 expert rollouts of that seed (the harness's held-out expert episodes).
 
 **Per-task features.** A driving reward's features depend on the task's *parameters* (target
 speed, gap, lane), so another task's reward on the coverage transitions cannot be computed from
-the scored task's logged features. :func:`collect_coverage` therefore logs, after every step,
+the scored task's logged features. ``collect_coverage`` therefore logs, after every step,
 the features of every suite task in the simulator's state (temporarily setting that task on the
 env); :attr:`Coverage.task_features` holds them. On envs whose card names a batched
 ``reward_features`` function (Fruit: features of ``(obs, action)``, the same for every task) they
@@ -41,22 +41,19 @@ come from that function.
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from basis_bench.envs import env_card, env_spaces, task_space
-from basis_bench.metrics.reward import RewardFn
 from basis_bench.metrics.true_reward import episode_transitions, logged_next_state_reward
 
 __all__ = [
     "RANDOM_SOURCE",
     "Coverage",
-    "collect_coverage",
     "coverage_from_episodes",
-    "coverage_policies",
     "expert_source",
 ]
 
@@ -185,7 +182,9 @@ class Coverage:
         counts = np.bincount(self.source_index, minlength=len(self.source_names))
         return {name: float(c) / len(self) for name, c in zip(self.source_names, counts)}
 
-    def reward_function(self, task: str | None = None, *, weights=None) -> RewardFn:
+    def reward_function(
+        self, task: str | None = None, *, weights=None
+    ) -> Callable[..., np.ndarray]:
         """The true reward of suite task ``task`` (default: the scored task) as a function.
 
         ``weights`` replaces the task's weights (same features, so same parameters). Where the
@@ -339,147 +338,3 @@ def coverage_from_episodes(
         seed=seed,
         episodes_per_source=per_source,
     )
-
-
-def coverage_policies(env_id: str, task: str = "test") -> dict:
-    """The documented mixture's policies by source name: the scored task's expert, each
-    pre-training task's expert (default temperatures) and the random policy (see the module
-    docstring)."""
-    from basis_bench.experts import load_expert, random_policy
-
-    space = task_space(env_id)
-    name = space.task(task).name
-    policies = {expert_source(name): load_expert(env_id, name)}
-    for train in space.train:
-        policies.setdefault(expert_source(train.name), load_expert(env_id, train.name))
-    policies[RANDOM_SOURCE] = random_policy(int(env_spaces(env_id)[1].n))
-    return policies
-
-
-def collect_coverage(
-    env_id: str,
-    task: str = "test",
-    seed: int = 0,
-    episodes_per_source: int = 4,
-    *,
-    policies: Mapping | None = None,
-    progress: bool = False,
-) -> Coverage:
-    """Collect the coverage set of ``env_id``'s ``task``: ``episodes_per_source`` episodes of
-    every source of :func:`coverage_policies`, in the env of ``task``, on the ``"eval"`` seed
-    stream of ``seed``.
-
-    Envs whose card names a batched features function (Fruit) are collected with
-    :func:`~basis_bench.demos.collect_episodes`. The others (the driving envs) are rolled out
-    here with the same seeds (episode ``i`` resets with ``episode_seed("eval", seed, i)``, the
-    policy draws from ``policy_rng`` of it: the episodes ``collect_episodes(..., kind="eval")``
-    gives), logging after each step every suite task's features in the simulator's state.
-    Serial. The driving experts plan ahead in the simulator: 1 episode per source of
-    BasisHighway-v0 (12 sources, 360 transitions) took 7 minutes on a shared 2-core machine,
-    Fruit's 4 per source (5120 transitions) 2.3 s. Store the result with :meth:`Coverage.save`
-    and reuse it for every agent of the cell.
-
-    Arguments:
-        policies: ``{source name: policy}`` to collect instead of the documented mixture.
-        progress: show collect_episodes' progress bars.
-    """
-    from basis_bench.demos import collect_episodes
-
-    space = task_space(env_id)
-    name = space.task(task).name
-    if isinstance(episodes_per_source, bool) or not isinstance(episodes_per_source, int):
-        raise ValueError(
-            f"episodes_per_source must be a positive integer, not {episodes_per_source!r}"
-        )
-    if episodes_per_source < 1:
-        raise ValueError(f"episodes_per_source must be positive, got {episodes_per_source}")
-    policies = coverage_policies(env_id, name) if policies is None else dict(policies)
-    episodes: dict[str, list] = {}
-    if env_card(env_id).reward_features_function() is not None:
-        for source, policy in policies.items():
-            episodes[source] = collect_episodes(
-                env_id,
-                name,
-                policy,
-                episodes=episodes_per_source,
-                seed=seed,
-                kind="eval",
-                progress=progress,
-            )
-        return coverage_from_episodes(episodes, env_id=env_id, task=name, seed=seed)
-    logged: dict[str, list] = {t: [] for t in space.tasks}
-    for source, policy in policies.items():
-        episodes[source], features = _rollouts_with_task_features(
-            env_id, name, policy, seed, episodes_per_source
-        )
-        for t in logged:
-            logged[t].append(features[t])
-    task_features = {t: np.concatenate(parts) for t, parts in logged.items()}
-    return coverage_from_episodes(
-        episodes, env_id=env_id, task=name, task_features=task_features, seed=seed
-    )
-
-
-def _rollouts_with_task_features(env_id: str, task: str, policy, seed: int, n: int):
-    """``n`` eval-stream episodes of ``policy`` in ``task``'s env, and ``{suite task: (n T,
-    terms)}`` the features of every suite task after each step (the env's ``reward_features()``
-    with that task set, then the env's own task restored before the policy acts again)."""
-    import gymnasium as gym
-
-    from basis_bench.demos import Episode, episode_seed, policy_rng
-    from basis_bench.demos.collect import start_episode
-
-    suite = tuple(task_space(env_id).tasks.values())
-    act = policy.act if hasattr(policy, "act") else policy
-    env = gym.make(env_id, task=task)
-    base = env.unwrapped
-    own = base.task
-    episodes, logged = [], {t.name: [] for t in suite}
-    n_actions = env.action_space.n
-    try:
-        for i in range(n):
-            s = episode_seed("eval", seed, i)
-            obs, _ = env.reset(seed=s)
-            start_episode(act, env)
-            rng = policy_rng(s)
-            rows = {"observations": [obs], "actions": [], "rewards": [], "reward_features": []}
-            flags = {"terminations": [], "truncations": []}
-            while True:
-                action = int(act(obs, rng))
-                if not 0 <= action < n_actions:
-                    raise ValueError(
-                        f"the policy returned action {action}, not in [0, {n_actions})"
-                    )
-                obs, reward, terminated, truncated, info = env.step(action)
-                try:
-                    for t in suite:
-                        base._set_task(t)
-                        logged[t.name].append(np.asarray(base.reward_features(), np.float64))
-                finally:
-                    base._set_task(own)
-                if not np.array_equal(logged[own.name][-1], info["reward_features"]):
-                    raise RuntimeError("the env's own task's features differ from info's")
-                rows["observations"].append(obs)
-                rows["actions"].append(action)
-                rows["rewards"].append(reward)
-                rows["reward_features"].append(info["reward_features"])
-                flags["terminations"].append(terminated)
-                flags["truncations"].append(truncated)
-                if terminated or truncated:
-                    break
-            episodes.append(
-                Episode(
-                    observations=np.asarray(
-                        rows["observations"], dtype=env.observation_space.dtype
-                    ),
-                    actions=np.asarray(rows["actions"], dtype=np.int64),
-                    rewards=np.asarray(rows["rewards"], dtype=np.float64),
-                    reward_features=np.asarray(rows["reward_features"], dtype=np.float64),
-                    terminations=np.asarray(flags["terminations"], dtype=bool),
-                    truncations=np.asarray(flags["truncations"], dtype=bool),
-                    seed=s,
-                )
-            )
-    finally:
-        env.close()
-    return episodes, {name: np.asarray(values) for name, values in logged.items()}

@@ -51,7 +51,7 @@ def reference_rewards(
     Raises:
         ValueError: when ``coverage`` is of another env or task, or lacks a pre-training task's
             logged features on a driving env (collect it with
-            :func:`~basis_bench.metrics.coverage.collect_coverage`).
+            :func:`~basis_bench.harness.coverage.collect_coverage`).
     """
     space = task_space(env_id)
     name = space.task(task).name

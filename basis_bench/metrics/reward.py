@@ -37,7 +37,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
@@ -49,8 +49,30 @@ from basis_bench.metrics._checks import (
     same_length,
 )
 
-if TYPE_CHECKING:
-    from basis_bench.metrics.coverage import Coverage
+RewardFn = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+"""A batched reward function ``reward_fn(obs, actions, next_obs) -> (B,)``: ``obs`` and
+``next_obs`` of shape ``(B, *obs_shape)``, ``actions`` of shape ``(B,)`` (int64)."""
+
+CONSTANT_RTOL = 1e-10
+"""A reward is constant when ``std <= CONSTANT_RTOL * max|value|``."""
+
+ON_CONSTANT = ("define", "nan", "raise")
+
+
+# ====================================================================== Pearson and MSE
+
+
+class TransitionSet(Protocol):
+    """What :func:`reward_scores` reads of a coverage set
+    (:class:`~basis_bench.metrics.coverage.Coverage` is one)."""
+
+    obs: np.ndarray
+    actions: np.ndarray
+    next_obs: np.ndarray
+    n_actions: int
+
+    def reward_function(self) -> RewardFn: ...
+
 
 __all__ = [
     "EpicEstimate",
@@ -70,17 +92,7 @@ __all__ = [
     "sample_canonicalize",
 ]
 
-RewardFn = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
-"""A batched reward function ``reward_fn(obs, actions, next_obs) -> (B,)``: ``obs`` and
-``next_obs`` of shape ``(B, *obs_shape)``, ``actions`` of shape ``(B,)`` (int64)."""
 
-CONSTANT_RTOL = 1e-10
-"""A reward is constant when ``std <= CONSTANT_RTOL * max|value|``."""
-
-ON_CONSTANT = ("define", "nan", "raise")
-
-
-# ====================================================================== Pearson and MSE
 def is_constant(values, scale: float | None = None) -> bool:
     """Whether ``values`` has (numerically) zero variance: ``std <= 1e-10 * scale``.
 
@@ -634,7 +646,7 @@ class RewardScores:
 def reward_scores(
     inferred: RewardFn,
     true_fn: RewardFn | None,
-    coverage: Coverage,
+    coverage: TransitionSet,
     *,
     gamma: float = 0.99,
     n_mean_samples: int = 16,
@@ -645,7 +657,7 @@ def reward_scores(
     """Score an inferred reward against the true one on a fixed coverage set of transitions.
 
     All four scores are taken on the **same** transitions, the coverage set's ``(obs, actions,
-    next_obs)`` (e.g. :func:`~basis_bench.metrics.coverage.collect_coverage`: a documented
+    next_obs)`` (e.g. :func:`~basis_bench.harness.coverage.collect_coverage`: a documented
     mixture of the test expert, every pre-training expert and the random policy, none of them
     the agent's), so scores of different agents are comparable and a reward that only separates
     expert transitions from each other does not look good:
