@@ -18,10 +18,13 @@ demo                   ``s * 10**6 + i``                  the test task's demons
 eval                   ``s * 10**6 + 500_000 + i``        evaluation episodes, references,
                        (``i < 500_000``)                  held-out transitions, the expert
                                                           report (``"eval"``)
-pre-training env       ``10**9 + s * 10**4 + j``          the pre-training suite's envs
-                       (``j < 5_000``)                    (:func:`pretraining_env_seed`)
-IRL env                ``10**9 + s * 10**4 + 5_000 + j``  the IRL problem's envs
-                       (``j < 5_000``)                    (:func:`irl_env_seed`)
+pre-training env       ``10**9 + s * 10**4 + j``          every reset of the pre-training
+                       (``j < 5_000``)                    suite's envs, whatever seed the
+                                                          agent passes (``j``: see below;
+                                                          :func:`pretraining_env_seed`)
+IRL env                ``10**9 + s * 10**4 + 5_000 + j``  every reset of the IRL problem's
+                       (``j < 5_000``)                    envs, whatever seed the agent
+                                                          passes (:func:`irl_env_seed`)
 pre-training-task      ``(3000 + s) * 10**6 + i``         mt-irl's demonstrations of the
 demonstrations         (``i < 500_000``)                  pre-training tasks: the demo stream
                                                           of :func:`pretraining_demo_seed`
@@ -29,8 +32,17 @@ demonstrations         (``i < 500_000``)                  pre-training tasks: th
 
 So for ``s < 1000``: demo and eval seeds lie in ``[0, 10**9)``, the env streams of agents in
 ``[10**9, 1.01 * 10**9)``, the pre-training-task demonstrations in ``[3 * 10**9, 4 * 10**9)``.
-An env stream's ``j`` is the index of a vector env's sub-env (``reset(seed=x)`` seeds sub-env
-``j`` with ``x + j``); later resets follow the env's own generator.
+
+**Agents' resets stay in their stream.** An agent picks the seeds of its own envs, and the
+demo and eval seeds are public (:func:`episode_seed`), so the handles
+(:mod:`basis_bench.agents.handles`) never pass an agent's seed on: ``reset(seed=x)`` of an env
+of the stream that starts at ``b`` (``b = pretraining_env_seed(s)`` or ``irl_env_seed(s)``)
+resets it with :func:`agent_env_seed` ``(b, x) = b + (x - b) mod 5_000``, the ``j`` above. A seed
+of the stream is kept (``reset(seed=suite.seed)`` resets with ``suite.seed``, as it always
+did), any other seed is folded into it, so no seed an agent passes reproduces a demonstration or
+evaluation episode. A vector env's ``reset(seed=x)`` resets sub-env ``i`` as the single env's
+``reset(seed=x + i)`` would (a list of seeds, one per sub-env, is folded seed by seed);
+``reset(seed=None)`` follows the env's own generator.
 
 The policy acting in an episode draws from :func:`policy_rng` of the episode's reset seed,
 ``numpy.random.default_rng([episode seed, POLICY_STREAM])``, a stream the env (seeded with the
@@ -63,6 +75,7 @@ __all__ = [
     "STREAM_OFFSET",
     "Episode",
     "Policy",
+    "agent_env_seed",
     "as_callable",
     "episode_seed",
     "episode_seeds",
@@ -155,6 +168,29 @@ def irl_env_seed(seed: int) -> int:
     return pretraining_env_seed(seed) + ENV_STREAM_WIDTH
 
 
+def agent_env_seed(stream: int, seed: int) -> int:
+    """The seed a handle env of the agent stream that starts at ``stream`` is reset with when
+    the agent asks for ``reset(seed=seed)``: ``stream + (seed - stream) mod ENV_STREAM_WIDTH``.
+
+    ``stream`` is :func:`pretraining_env_seed` or :func:`irl_env_seed` of a run seed below
+    :data:`RUN_SEEDS`. A seed of the stream is kept, any other is folded into it, so the result
+    is never a demo or eval seed (see the module docstring).
+
+    Raises:
+        ValueError: ``seed`` is not a non-negative integer, or ``stream`` does not start an
+            agent stream.
+    """
+    offset = _check_seed(stream) - PRETRAINING_SEED_BASE
+    if offset < 0 or offset % ENV_STREAM_WIDTH or offset >= RUN_SEEDS * 2 * ENV_STREAM_WIDTH:
+        raise ValueError(
+            f"{stream!r} does not start an agent env stream (pretraining_env_seed(s) or "
+            f"irl_env_seed(s) for 0 <= s < {RUN_SEEDS})"
+        )
+    if not _is_int(seed) or seed < 0:
+        raise ValueError(f"a reset seed must be a non-negative integer or None, got {seed!r}")
+    return int(stream) + (int(seed) - int(stream)) % ENV_STREAM_WIDTH
+
+
 def pretraining_demo_seed(seed: int) -> int:
     """The collection seed of run ``seed``'s pre-training-task demonstrations (mt-irl's):
     ``3000 + seed``; their episodes are that seed's ``"demo"`` stream."""
@@ -185,7 +221,8 @@ def as_callable(policy: Policy) -> Callable[[np.ndarray, np.random.Generator], i
 
 def start_episode(act, env: gym.Env) -> None:
     """Call ``start_episode(env)`` on the policy behind ``act`` if it has one: a planning expert
-    simulates ahead in a copy of the env it acts in. Called after each reset."""
+    simulates ahead in a copy of the env it acts in. Called after each reset of a rollout with
+    ``share_env=True`` (trusted policies only, see :func:`rollout`)."""
     planner = getattr(act, "__self__", None)
     if hasattr(planner, "start_episode"):
         planner.start_episode(env)
@@ -286,19 +323,32 @@ class Episode:
 
 
 # ---------------------------------------------------------------------- the loop
-def rollout(env: gym.Env, policy: Policy, seed: int, *, log_info: Sequence[str] = ()) -> Episode:
+def rollout(
+    env: gym.Env,
+    policy: Policy,
+    seed: int,
+    *,
+    log_info: Sequence[str] = (),
+    share_env: bool = False,
+) -> Episode:
     """One whole episode of ``policy`` in ``env``, reset with ``seed``.
 
-    The policy acts with :func:`policy_rng` ``(seed)`` and, if it has ``start_episode(env)``, is
-    told of each reset. ``log_info`` names ``info`` keys to log at each step into
+    The policy acts with :func:`policy_rng` ``(seed)`` on each observation; that, the
+    observations, is all it receives. ``log_info`` names ``info`` keys to log at each step into
     :attr:`Episode.step_info` (where the env reports them at every step; e.g. ``"lane"``).
+
+    ``share_env``: call the policy's ``start_episode(env)`` (if it has one) after the reset,
+    handing it the env itself. Only for trusted policies, the planning experts (which simulate
+    ahead in a copy of the env) and the random policy: the env holds the true reward and can be
+    reset to any seed, so an agent being evaluated must never get it (the default).
 
     Raises:
         ValueError: the policy returned something other than an integer action of the env.
     """
     act = as_callable(policy)
     obs, _ = env.reset(seed=seed)
-    start_episode(act, env)
+    if share_env:
+        start_episode(act, env)
     rng = policy_rng(seed)
     observations, actions, rewards, features, terminations, truncations = [obs], [], [], [], [], []
     logged: dict[str, list] = {key: [] for key in log_info}
@@ -338,6 +388,7 @@ def run_episodes(
     workers: int = 1,
     env: gym.Env | None = None,
     log_info: Sequence[str] = (),
+    share_env: bool = False,
 ) -> Iterator[Episode]:
     """Episodes of ``policy`` in ``gym.make(env_id, task=task)`` reset with ``seeds``, in order.
 
@@ -345,32 +396,33 @@ def run_episodes(
     processes, each with one env reused across its episodes; the policy must be picklable. Each
     episode depends on its seed only, so the episodes are the same whatever ``workers``.
     ``env``: an env of ``env_id`` and ``task`` to roll out in here (not closed); default: one is
-    made and closed.
+    made and closed. ``share_env``: as for :func:`rollout` (trusted policies only; an agent being
+    evaluated gets the default, ``False``).
     """
     act = as_callable(policy)
     seeds = list(seeds)
     if workers > 1 and len(seeds) >= 2:
         context = multiprocessing.get_context("spawn")  # fork is unsafe with torch's threads
         with ProcessPoolExecutor(workers, mp_context=context) as pool:
-            jobs = [(env_id, task, act, s, tuple(log_info)) for s in seeds]
+            jobs = [(env_id, task, act, s, tuple(log_info), bool(share_env)) for s in seeds]
             yield from pool.map(_rollout_in_worker, jobs)
         return
     own = env is None
     env = gym.make(env_id, task=task) if own else env
     try:
         for s in seeds:
-            yield rollout(env, act, s, log_info=log_info)
+            yield rollout(env, act, s, log_info=log_info, share_env=share_env)
     finally:
         if own:
             env.close()
 
 
 def _rollout_in_worker(job) -> Episode:
-    env_id, task, act, seed, log_info = job
+    env_id, task, act, seed, log_info, share_env = job
     global _WORKER_ENV
     if _WORKER_ENV is None or _WORKER_ENV[0] != (env_id, task):
         _WORKER_ENV = ((env_id, task), gym.make(env_id, task=task))
-    return rollout(_WORKER_ENV[1], act, seed, log_info=log_info)
+    return rollout(_WORKER_ENV[1], act, seed, log_info=log_info, share_env=share_env)
 
 
 _WORKER_ENV = None  # one env per worker process, reused across its episodes

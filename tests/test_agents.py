@@ -32,8 +32,16 @@ from basis_bench.agents import (
 )
 from basis_bench.agents.basis import BasisAgent, itd_loss
 from basis_bench.agents.cache import cache_path, load_state, save_state
-from basis_bench.agents.handles import irl_env_seed, pretraining_env_seed
+from basis_bench.agents.handles import (
+    AGENT_INFO_KEYS,
+    IRLProblemHandle,
+    PretrainingSuiteHandle,
+    irl_env_seed,
+    pretraining_env_seed,
+    visible_info,
+)
 from basis_bench.agents.networks import FruitTrunk, make_trunk
+from basis_bench.agents.protocol import TASK_OBS
 from basis_bench.agents.training import DemoArrays, logged_updates, soft_update
 from basis_bench.demos import (
     EvaluationData,
@@ -41,9 +49,10 @@ from basis_bench.demos import (
     load_demonstrations,
     write_dataset,
 )
-from basis_bench.envs import ENV_IDS
+from basis_bench.envs import ENV_IDS, load_entry_point
 from basis_bench.envs.fruit_vector import FruitVectorEnv
 from basis_bench.experts import load_expert, random_policy
+from basis_bench.rollouts import agent_env_seed, episode_seed
 from basis_bench.tasks import Task
 
 torch.set_num_threads(1)  # tiny networks: threads only add overhead (and share the machine)
@@ -132,7 +141,7 @@ def test_suite_true_rewards_are_the_pretraining_rewards():
     env = suite.make_vector_env([0, 1, 2], task_obs="onehot")
     raw = FruitVectorEnv(3, task=["train/0", "train/1", "train/2"])
     env.reset(seed=7)
-    raw.reset(seed=7)
+    raw.reset(seed=agent_env_seed(suite.seed, 7))  # the seed the handle resets with
     rng = np.random.default_rng(0)
     for _ in range(1000):
         a = rng.integers(0, 4, size=3)
@@ -225,6 +234,7 @@ def test_the_irl_task_reward_is_unreachable_from_the_problem(demo_root):
     truth = basis_bench.task_space(FRUIT).task("test")
     for obj in _reachable((problem, env, vec, step_outputs)):
         assert not isinstance(obj, EvaluationData)
+        assert not _is_true_reward_env(obj), obj  # only the reward-free placeholder's envs
         if isinstance(obj, Task):
             assert obj.name == "reward-free" and not any(obj.weights.values()), obj
         if isinstance(obj, np.ndarray) and obj.dtype.kind == "f" and obj.shape == (3,):
@@ -237,6 +247,221 @@ def test_the_irl_task_reward_is_unreachable_from_the_problem(demo_root):
     with pytest.raises(BudgetExceededError):
         for _ in range(300):
             env.step(0)
+
+
+def _is_true_reward_env(obj) -> bool:
+    """A gymnasium env (single or vector) built with a task that pays a reward: anything but
+    the IRL problems' zero-weight placeholder."""
+    if not isinstance(obj, gym.Env | gym.vector.VectorEnv):
+        return False
+    engine = obj.unwrapped
+    if hasattr(engine, "_tasks"):  # FruitVectorEnv: one task per sub-env
+        tasks = list(engine._tasks)
+    elif hasattr(engine, "task"):
+        tasks = [engine.task]
+    elif isinstance(engine, gym.vector.SyncVectorEnv):
+        return False  # its sub-envs are reachable, and checked, themselves
+    else:
+        return True  # an env of unknown task: count it as paying the true reward
+    return any(any(task.weights.values()) for task in tasks)
+
+
+class _Spy(Agent):
+    """An agent that keeps everything the evaluation hands it (and asks for the env)."""
+
+    name = "spy"
+
+    def __init__(self, env_id, seed, config=None):
+        super().__init__(env_id, seed, config)
+        self.received: list = []
+
+    def fit(self, problem):
+        pass
+
+    def act(self, obs, rng):
+        self.received.append((obs, rng))
+        return 0
+
+    def start_episode(self, env):  # what a planning expert has: the harness must not call it
+        self.received.append(env)
+
+
+def test_the_evaluation_hands_an_agent_observations_only():
+    """The harness's evaluation rollouts (``harness.data.rollouts``, as ``evaluate.run_cell``
+    calls them) give an agent observations and a generator, never the true-reward env."""
+    from basis_bench.harness.data import rollouts
+
+    spy = _Spy(FRUIT, 0)
+    rollouts(FRUIT, "test", spy, 0, 2)
+    assert len(spy.received) == 2 * 256
+    for obj in _reachable(spy.received):
+        assert not isinstance(obj, gym.Env | gym.vector.VectorEnv | Task | EvaluationData), obj
+    # the check is not vacuous: a trusted policy that is shared the env does reach it
+    trusted = _Spy(FRUIT, 0)
+    rollouts(FRUIT, "test", trusted, 0, 1, share_env=True)
+    assert any(_is_true_reward_env(obj) for obj in _reachable(trusted.received))
+
+
+def _info_keys(info, prefix: str = "") -> set[str]:
+    """Every key of an info dict, with final_info's (a dict or an object array of dicts) as
+    ``final_info.<key>``."""
+    keys = set()
+    for key, value in info.items():
+        keys.add(prefix + key)
+        if key == "final_info":
+            items = value.ravel() if isinstance(value, np.ndarray) else [value]
+            for item in items:
+                if isinstance(item, dict):
+                    keys |= _info_keys(item, prefix=f"{prefix}final_info.")
+    return keys
+
+
+def _allowed_keys(handle: str) -> set[str]:
+    names = {k for k, allowed in AGENT_INFO_KEYS.items() if handle in allowed.handles}
+    keys = names | {f"_{k}" for k in names}
+    return keys | {f"final_info.{k}" for k in keys}
+
+
+def _single_env_infos(env, seed: int, horizon: int) -> list[dict]:
+    """Infos through a seeded reset, a whole episode to its truncation, an unseeded reset and
+    two more steps."""
+    obs, info = env.reset(seed=seed)
+    infos, truncated = [info], False
+    while not truncated:
+        obs, _, _, truncated, info = env.step(env.action_space.sample())
+        infos.append(info)
+    assert len(infos) == horizon + 1
+    infos.append(env.reset()[1])
+    infos += [env.step(env.action_space.sample())[4] for _ in range(2)]
+    return infos
+
+
+def _vector_env_infos(env, seed: int, horizon: int) -> list[dict]:
+    """Infos through a seeded reset, an episode, the autoreset (or, with autoreset disabled, a
+    masked reset) and a step of the next episode."""
+    _, info = env.reset(seed=seed)
+    infos = [info]
+    mode = env.metadata["autoreset_mode"]
+    for t in range(horizon + 2):
+        _, _, terminations, truncations, info = env.step(env.action_space.sample())
+        infos.append(info)
+        if t == horizon - 1:
+            assert truncations.all()
+            if mode is gym.vector.AutoresetMode.SAME_STEP:
+                assert {"final_obs", "_final_obs", "final_info", "_final_info"} <= set(info)
+            if mode is gym.vector.AutoresetMode.DISABLED:
+                infos.append(env.reset(options={"reset_mask": truncations | terminations})[1])
+    return infos
+
+
+def _shorten_driving_episodes(monkeypatch, steps: int) -> None:
+    """Driving envs made from now on (in this test) truncate after ``steps`` steps."""
+    for env_id in DRIVING:
+        cls = load_entry_point(gym.spec(env_id).entry_point)
+        config = cls.default_config.__func__
+        monkeypatch.setattr(
+            cls, "default_config", classmethod(lambda c, f=config: {**f(c), "duration": steps})
+        )
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_agents_see_only_allow_listed_info_keys(env_id, demo_root, monkeypatch):
+    """Every info key of every env a handle gives (single and vector, every autoreset mode,
+    pre-training with either task observation and the IRL problem), through resets,
+    autoresets and truncations, is on the allow-list."""
+    demos = demos_of(env_id, demo_root)  # whole episodes: collected before shortening them
+    _shorten_driving_episodes(monkeypatch, 3)  # a few steps to each truncation
+    horizon = 256 if env_id == FRUIT else 3
+    suite = make_pretraining_suite(env_id, env_steps=10**6, seed=1)
+    problem = make_irl_problem(env_id, demos, env_steps=10**6, seed=1)
+    modes = [mode.value for mode in gym.vector.AutoresetMode]
+    envs = {"pretraining": [], "irl": [problem.make_env()]}
+    envs["irl"] += [problem.make_vector_env(2, autoreset_mode=m) for m in modes]
+    for task_obs in TASK_OBS:
+        envs["pretraining"].append(suite.make_env(1, task_obs))
+        envs["pretraining"] += [
+            suite.make_vector_env([0, 1], task_obs, autoreset_mode=m) for m in modes
+        ]
+    for handle, handle_envs in envs.items():
+        seed = suite.seed if handle == "pretraining" else problem.seed
+        seen = set()
+        for env in handle_envs:
+            vector = isinstance(env, gym.vector.VectorEnv)
+            infos = (_vector_env_infos if vector else _single_env_infos)(env, seed, horizon)
+            for info in infos:
+                seen |= _info_keys(info)
+        assert seen <= _allowed_keys(handle), (handle, seen - _allowed_keys(handle))
+        assert "final_obs" in seen  # the same-step autoresets were reached
+    # ... and the envs themselves do report keys off the list (which the handles drop)
+    raw = gym.make(env_id, task="train/0")
+    raw.reset(seed=0)
+    leaks = {"picked"} if env_id == FRUIT else {"crashed", "speed", "lane"}
+    assert set(raw.step(0)[4]) - _allowed_keys("pretraining") >= {"reward_features", "task", *leaks}
+
+
+def test_visible_info_keeps_the_allow_list_only():
+    picked = np.array(["red", None], dtype=object)
+    mask = np.array([True, False])
+    info = {
+        "picked": picked,
+        "_picked": mask,
+        "episode": {"r": np.ones(2), "l": np.ones(2)},
+        "_episode": mask,
+        "final_obs": np.array([np.zeros(3), None], dtype=object),
+        "_final_obs": mask,
+        "final_info": {"picked": picked, "_picked": mask, "episode": {"r": np.ones(2)}},
+        "_final_info": mask,
+    }
+    pretraining = visible_info(info, reward_free=False)
+    assert set(pretraining) == {"episode", "_episode", "final_obs", "_final_obs"} | {
+        "final_info",
+        "_final_info",
+    }
+    assert set(pretraining["final_info"]) == {"episode"}
+    irl = visible_info(info, reward_free=True)
+    assert set(irl) == {"final_obs", "_final_obs", "final_info", "_final_info"}
+    assert irl["final_info"] == {}
+    legacy = {"final_info": np.array([{"picked": "red", "episode": {}}, None], dtype=object)}
+    assert visible_info(legacy, reward_free=False)["final_info"].tolist() == [{"episode": {}}, None]
+    assert visible_info({"picked": "red", "speed": 1.0}, reward_free=False) == {}
+
+
+def test_handle_envs_cannot_be_reset_into_evaluation_episodes(demo_root):
+    """Any seed an agent passes stays in its handle's stream: resetting with an evaluation
+    (or demonstration) seed does not give that episode's start."""
+    problem = make_irl_problem(FRUIT, demos_of(FRUIT, demo_root), env_steps=10, seed=0)
+    suite = make_pretraining_suite(FRUIT, env_steps=10, seed=0)
+    test_env = gym.make(FRUIT, task="test")
+    raw = gym.make(FRUIT)
+    for kind, index in (("eval", 0), ("eval", 1), ("eval", 7), ("demo", 0)):
+        seed = episode_seed(kind, 0, index)
+        episode_start = test_env.reset(seed=seed)[0]
+        agent_obs = problem.make_env().reset(seed=seed)[0]
+        assert not np.array_equal(agent_obs, episode_start), (kind, index)
+        assert not np.array_equal(
+            suite.make_env(0).reset(seed=seed)[0]["observation"], episode_start
+        )
+        vector_obs = problem.make_vector_env(2).reset(seed=seed)[0]
+        for i in range(2):  # sub-env i would have been episode index + i
+            assert not np.array_equal(vector_obs[i], test_env.reset(seed=seed + i)[0])
+        listed = problem.make_vector_env(2).reset(seed=[seed, None])[0]
+        assert not np.array_equal(listed[0], episode_start)
+        # the documented fold: the handle resets with agent_env_seed(stream, seed)
+        np.testing.assert_array_equal(
+            agent_obs, raw.reset(seed=agent_env_seed(problem.seed, seed))[0]
+        )
+    # the handle's own seeds are kept (the built-in agents reset with problem.seed/suite.seed)
+    for handle in (problem, suite):
+        kept = raw.reset(seed=handle.seed + 1)[0]
+        vector = handle.make_vector_env(*([[0, 0]] if handle is suite else [2]))
+        obs = vector.reset(seed=handle.seed)[0]
+        np.testing.assert_array_equal(obs["observation"][1] if handle is suite else obs[1], kept)
+    with pytest.raises(ValueError, match="non-negative integer"):
+        problem.make_env().reset(seed=-1)
+    with pytest.raises(ValueError, match="does not start an agent env stream"):
+        PretrainingSuiteHandle(FRUIT, 3, 10, seed=episode_seed("eval", 0, 0))
+    with pytest.raises(ValueError, match="does not start an agent env stream"):
+        IRLProblemHandle(FRUIT, problem.demonstrations, seed=irl_env_seed(0) + 1)
 
 
 # ====================================================================== registry

@@ -10,6 +10,7 @@ from basis_bench.rollouts import (
     ENV_STREAM_WIDTH,
     EPISODES_PER_STREAM,
     RUN_SEEDS,
+    agent_env_seed,
     episode_seed,
     irl_env_seed,
     pretraining_demo_seed,
@@ -68,6 +69,65 @@ def test_the_seed_map_values():
     assert episode_seed("demo", pretraining_demo_seed(0), 0) != pretraining_env_seed(0)
     with pytest.raises(ValueError, match="non-negative integer"):
         pretraining_env_seed(-1)
+
+
+def test_agent_env_seed_keeps_every_agent_reset_in_its_stream():
+    """Whatever seed an agent passes, its handle env resets with a seed of its own stream: a
+    seed of the stream is kept, any other (a demo or eval seed included) is folded into it."""
+    for run in (0, 1, 999):
+        for stream in (pretraining_env_seed(run), irl_env_seed(run)):
+            assert agent_env_seed(stream, stream) == stream
+            assert agent_env_seed(stream, stream + 17) == stream + 17
+            assert agent_env_seed(stream, stream + ENV_STREAM_WIDTH) == stream
+            public = [
+                episode_seed(k, r, i)
+                for k in ("demo", "eval")
+                for r in (0, run)
+                for i in (0, 1, 499_999)
+            ]
+            for seed in [0, 1, 2**40, *public]:
+                folded = agent_env_seed(stream, seed)
+                assert stream <= folded < stream + ENV_STREAM_WIDTH, (stream, seed)
+                assert folded not in public
+    assert agent_env_seed(irl_env_seed(7), 3) == irl_env_seed(7) + 3  # 10**9 + 75_003
+    for bad in (-1, 1.5, True, "3"):
+        with pytest.raises(ValueError, match="non-negative integer"):
+            agent_env_seed(pretraining_env_seed(0), bad)
+    for bad in (
+        0,
+        episode_seed("eval", 0, 0),
+        pretraining_env_seed(0) + 1,
+        pretraining_env_seed(RUN_SEEDS),
+    ):
+        with pytest.raises(ValueError, match="does not start an agent env stream"):
+            agent_env_seed(bad, 0)
+
+
+class _Planner:
+    """A policy with ``start_episode(env)``, as the planning experts have."""
+
+    def __init__(self):
+        self.envs = []
+
+    def start_episode(self, env):
+        self.envs.append(env)
+
+    def act(self, obs, rng):
+        return 0
+
+
+def test_a_policy_gets_the_env_only_when_shared():
+    env = gym.make(FRUIT, task="test")
+    try:
+        policy = _Planner()
+        rollout(env, policy, 0)
+        list(run_episodes(FRUIT, "test", policy, [1, 2], env=env))
+        assert policy.envs == []  # the default: an agent being evaluated never gets the env
+        rollout(env, policy, 0, share_env=True)
+        list(run_episodes(FRUIT, "test", policy, [1, 2], env=env, share_env=True))
+        assert policy.envs == [env] * 3
+    finally:
+        env.close()
 
 
 def test_the_agents_handles_use_these_streams():

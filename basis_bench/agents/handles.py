@@ -2,9 +2,10 @@
 :class:`~basis_bench.agents.protocol.IRLProblem` count steps and hide the task.
 
 * :class:`StepCounter`: one budget, shared by every env of a handle;
-* the env wrappers: every step is charged, the infos lose the keys that would reveal a reward
-  (``reward_features``, ``task``, highway-env's ``rewards``), a task switch on reset is refused,
-  and an IRL problem's rewards are 0;
+* the env wrappers: every step is charged, the infos keep only the keys of an allow-list
+  (:data:`AGENT_INFO_KEYS`, :func:`visible_info`), every ``reset(seed=...)`` stays in the
+  handle's own seed stream (:func:`~basis_bench.rollouts.agent_env_seed`), a task switch on
+  reset is refused, and an IRL problem's rewards are 0;
 * :class:`PretrainingSuiteHandle` and :class:`IRLProblemHandle`, the implementations of the two
   interfaces, and :func:`make_pretraining_suite` / :func:`make_irl_problem`, which build them
   with the harness's seed streams (:func:`pretraining_env_seed`, :func:`irl_env_seed`).
@@ -14,8 +15,10 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -29,9 +32,11 @@ from basis_bench.agents.protocol import (
 )
 from basis_bench.demos import Demonstrations
 from basis_bench.envs import env_card, load_entry_point, task_space
-from basis_bench.rollouts import irl_env_seed, pretraining_env_seed
+from basis_bench.rollouts import agent_env_seed, irl_env_seed, pretraining_env_seed
 
 __all__ = [
+    "AGENT_INFO_KEYS",
+    "AllowedInfo",
     "IRLProblemHandle",
     "PretrainingSuiteHandle",
     "StepCounter",
@@ -39,10 +44,53 @@ __all__ = [
     "make_irl_problem",
     "make_pretraining_suite",
     "pretraining_env_seed",
+    "visible_info",
 ]
 
-_HIDDEN_INFO = ("reward_features", "task", "rewards")
-"""Info keys an agent never sees: the true reward's features, the task, highway-env's terms."""
+
+# ====================================================================== the info allow-list
+class AllowedInfo(NamedTuple):
+    """One key of :data:`AGENT_INFO_KEYS`: the handles whose envs pass it and why."""
+
+    handles: tuple[str, ...]  # "pretraining" (PretrainingSuite's envs), "irl" (IRLProblem's)
+    why: str
+
+
+AGENT_INFO_KEYS: Mapping[str, AllowedInfo] = MappingProxyType(
+    {
+        "final_obs": AllowedInfo(
+            ("pretraining", "irl"),
+            "same-step autoreset of a vector env (SyncVectorEnv, FruitVectorEnv): the ended "
+            "episode's last observation, needed to store the last transition and bootstrap "
+            "through a truncation; an observation, which the agent would have seen anyway",
+        ),
+        "final_info": AllowedInfo(
+            ("pretraining", "irl"),
+            "same-step autoreset's companion of final_obs (code that reads one expects the "
+            "other); its content is the ended step's info, filtered by this same list",
+        ),
+        "episode": AllowedInfo(
+            ("pretraining",),
+            "gymnasium's RecordEpisodeStatistics (return, length, time), should an env carry "
+            "it: in pre-training the return is of the rewards the agent is paid step by step; "
+            "never in the reward-free IRL envs, where it would be the hidden reward's return",
+        ),
+    }
+)
+"""The allow-list of info keys an agent sees: key -> :class:`AllowedInfo`. Everything else an
+env reports is dropped before an agent sees it (:func:`visible_info`), as are the ``_key``
+masks of vector infos except those of allowed keys (a mask only says which sub-envs hold the
+key). Dropped, for instance: ``reward_features`` and ``task`` (the true reward's basis and
+weights), Fruit's ``picked`` (the colour picked: the reward features themselves), the driving
+envs' ``crashed``, ``speed`` and ``lane`` (inputs of their reward terms), ``action`` (the
+agent's own action, nothing it lacks) and highway-env's ``rewards``. The envs keep these infos
+for people; the allow-list is what agents get (``tests/test_agents.py`` steps every env of every
+handle through resets, autoresets and truncations and checks it)."""
+
+
+def _allowed(reward_free: bool) -> frozenset[str]:
+    handle = "irl" if reward_free else "pretraining"
+    return frozenset(k for k, allowed in AGENT_INFO_KEYS.items() if handle in allowed.handles)
 
 
 # ====================================================================== budgets
@@ -73,16 +121,24 @@ class StepCounter:
 
 
 # ====================================================================== env wrappers
-def _strip_info(info: dict) -> dict:
-    """A copy of a (single or vector) info dict without the hidden keys, also in final_info."""
+def visible_info(info: Mapping, *, reward_free: bool) -> dict:
+    """What an agent sees of a (single or vector) env's ``info``: the keys of
+    :data:`AGENT_INFO_KEYS` for its handle (``reward_free``: an IRL problem's env), with their
+    ``_key`` masks, ``final_info`` filtered the same way (a dict, or an object array of dicts)."""
+    allowed = _allowed(reward_free)
     out = {}
     for key, value in info.items():
-        if key in _HIDDEN_INFO or (key.startswith("_") and key[1:] in _HIDDEN_INFO):
+        name = key[1:] if isinstance(key, str) and key.startswith("_") else key
+        if name not in allowed:
             continue
-        if key == "final_info" and isinstance(value, dict):
-            value = _strip_info(value)
+        if key == "final_info" and isinstance(value, Mapping):
+            value = visible_info(value, reward_free=reward_free)
         elif key == "final_info" and isinstance(value, np.ndarray) and value.dtype == object:
-            value = np.array([_strip_info(v) if isinstance(v, dict) else v for v in value])
+            filtered = np.empty(value.shape, dtype=object)
+            for i, item in enumerate(value.flat):
+                visible = isinstance(item, Mapping)
+                filtered.flat[i] = visible_info(item, reward_free=reward_free) if visible else item
+            value = filtered
         out[key] = value
     return out
 
@@ -97,24 +153,37 @@ def _check_reset_options(options) -> None:
         )
 
 
-class _HandleEnv(gym.Wrapper):
-    """One env of a handle: counts steps, hides reward-revealing infos, optionally zeroes the
-    reward."""
+def _reset_seeds(stream: int, seed, num_envs: int):
+    """A vector env's reset seeds, each folded into ``stream``: sub-env ``i`` of
+    ``reset(seed=x)`` as a single env's ``reset(seed=x + i)``; a list folds seed by seed."""
+    if seed is None:
+        return None
+    if isinstance(seed, int | np.integer) and not isinstance(seed, bool):
+        seed = [int(seed) + i for i in range(num_envs)]
+    return [None if s is None else agent_env_seed(stream, s) for s in seed]
 
-    def __init__(self, env: gym.Env, counter: StepCounter, reward_free: bool):
+
+class _HandleEnv(gym.Wrapper):
+    """One env of a handle: counts steps, passes only allow-listed infos, keeps resets in the
+    handle's seed stream, optionally zeroes the reward."""
+
+    def __init__(self, env: gym.Env, counter: StepCounter, reward_free: bool, stream: int):
         super().__init__(env)
         self._counter = counter
         self._reward_free = reward_free
+        self._stream = stream
 
-    def reset(self, **kwargs):
-        _check_reset_options(kwargs.get("options"))
-        obs, info = self.env.reset(**kwargs)
-        return obs, _strip_info(info)
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        _check_reset_options(options)
+        seed = None if seed is None else agent_env_seed(self._stream, seed)
+        obs, info = self.env.reset(seed=seed, options=options)
+        return obs, visible_info(info, reward_free=self._reward_free)
 
     def step(self, action):
         self._counter.charge(1)
         obs, reward, terminated, truncated, info = self.env.step(action)
-        return obs, 0.0 if self._reward_free else reward, terminated, truncated, _strip_info(info)
+        reward = 0.0 if self._reward_free else reward
+        return obs, reward, terminated, truncated, visible_info(info, reward_free=self._reward_free)
 
     @property
     def steps_left(self) -> int:
@@ -124,22 +193,27 @@ class _HandleEnv(gym.Wrapper):
 class _HandleVectorEnv(gym.vector.VectorWrapper):
     """A vector env of a handle: each step costs ``num_envs`` steps (see :class:`_HandleEnv`)."""
 
-    def __init__(self, env: gym.vector.VectorEnv, counter: StepCounter, reward_free: bool):
+    def __init__(
+        self, env: gym.vector.VectorEnv, counter: StepCounter, reward_free: bool, stream: int
+    ):
         super().__init__(env)
         self._counter = counter
         self._reward_free = reward_free
+        self._stream = stream
 
-    def reset(self, **kwargs):
-        _check_reset_options(kwargs.get("options"))
-        obs, info = self.env.reset(**kwargs)
-        return obs, _strip_info(info)
+    def reset(self, *, seed=None, options: dict | None = None):
+        _check_reset_options(options)
+        seed = _reset_seeds(self._stream, seed, self.num_envs)
+        obs, info = self.env.reset(seed=seed, options=options)
+        return obs, visible_info(info, reward_free=self._reward_free)
 
     def step(self, actions):
         self._counter.charge(self.num_envs)
         obs, rewards, terminations, truncations, info = self.env.step(actions)
         if self._reward_free:
             rewards = np.zeros(self.num_envs)
-        return obs, rewards, terminations, truncations, _strip_info(info)
+        info = visible_info(info, reward_free=self._reward_free)
+        return obs, rewards, terminations, truncations, info
 
     @property
     def steps_left(self) -> int:
@@ -187,6 +261,7 @@ class PretrainingSuiteHandle(PretrainingSuite):
 
     def __post_init__(self) -> None:
         env_card(self.env_id)  # an unknown env raises
+        agent_env_seed(self.seed, self.seed)  # a seed that starts no agent stream raises
         available = len(task_space(self.env_id).train)
         if not 1 <= self.num_tasks <= available:
             raise ValueError(
@@ -223,7 +298,7 @@ class PretrainingSuiteHandle(PretrainingSuite):
     def make_env(self, task_index: int, task_obs: str = "onehot") -> gym.Env:
         self._check_task_obs(task_obs)
         env = gym.make(self.env_id, task=self._task(task_index), task_obs=task_obs)
-        return _HandleEnv(env, self._counter, reward_free=False)
+        return _HandleEnv(env, self._counter, reward_free=False, stream=self.seed)
 
     def make_vector_env(
         self, task_indices: Sequence[int], task_obs: str = "onehot", **kwargs
@@ -233,7 +308,7 @@ class PretrainingSuiteHandle(PretrainingSuite):
             raise ValueError("a vector env needs at least one task index")
         tasks = [self._task(k) for k in task_indices]
         env = _vector_env(self.env_id, tasks, task_obs, **kwargs)
-        return _HandleVectorEnv(env, self._counter, reward_free=False)
+        return _HandleVectorEnv(env, self._counter, reward_free=False, stream=self.seed)
 
     # ------------------------------------------------------------------ demonstrations
     @property
@@ -278,6 +353,7 @@ class IRLProblemHandle(IRLProblem):
 
     def __post_init__(self) -> None:
         env_card(self.env_id)  # an unknown env raises
+        agent_env_seed(self.seed, self.seed)  # a seed that starts no agent stream raises
         if self.gradient_steps is not None and (
             isinstance(self.gradient_steps, bool)
             or not isinstance(self.gradient_steps, int | np.integer)
@@ -296,12 +372,12 @@ class IRLProblemHandle(IRLProblem):
 
     def make_env(self) -> gym.Env:
         env = gym.make(self.env_id, task=_placeholder_task(self.env_id))
-        return _HandleEnv(env, self._counter, reward_free=True)
+        return _HandleEnv(env, self._counter, reward_free=True, stream=self.seed)
 
     def make_vector_env(self, num_envs: int, **kwargs) -> gym.vector.VectorEnv:
         tasks = [_placeholder_task(self.env_id)] * int(num_envs)
         env = _vector_env(self.env_id, tasks, None, **kwargs)
-        return _HandleVectorEnv(env, self._counter, reward_free=True)
+        return _HandleVectorEnv(env, self._counter, reward_free=True, stream=self.seed)
 
 
 # ====================================================================== what the harness calls

@@ -18,17 +18,28 @@ then
 The harness, not the agent, owns budgets, seeds and evaluation: the handles count every
 environment step against their budget and raise :class:`BudgetExceededError` past it.
 
-**What an agent can reach.** The pre-training suite gives envs of the pre-training tasks whose
-observations carry the task (a one-hot over the suite, or the task's weight vector) and whose
-rewards are the true pre-training rewards; the reward *features* are stripped from their infos,
-since they would hand the agent the true reward basis of every task, the test task included. The
-IRL problem gives envs built with a zero-weight placeholder task (the envs' dynamics do not
-depend on the task), so the demonstrated task's reward is not anywhere in the object graph an
-agent receives: rewards are 0, ``reward_features`` and ``task`` are stripped from infos, the
-observation has no task, and the demonstrations carry no rewards and an anonymised dataset id
-(``tests/test_agents.py`` walks that graph). The benchmark's suites are public code, so an agent
-*could* import a test task's definition; that is cheating by construction, not a leak, and a
-submission that does it is rejected.
+**What an agent can reach.** Observations, actions and its own rewards where the protocol
+gives them, and nothing derived from a reward it is not paid. The pre-training suite gives envs
+of the pre-training tasks whose observations carry the task (a one-hot over the suite, or the
+task's weight vector) and whose rewards are the true pre-training rewards. The IRL problem gives
+envs built with a zero-weight placeholder task (the envs' dynamics do not depend on the task):
+rewards are 0, the observation has no task, and the demonstrations carry no rewards and an
+anonymised dataset id. The infos of both pass an allow-list only
+(:data:`~basis_bench.agents.handles.AGENT_INFO_KEYS`: a vector env's ``final_obs`` /
+``final_info``, and in pre-training ``episode`` statistics); every other key is dropped, the
+reward features, the task, Fruit's ``picked`` and the driving envs' ``crashed``, ``speed`` and
+``lane`` among them. Whatever seed an agent resets a handle env with, the env is reset with a
+seed of the handle's own stream (:func:`~basis_bench.rollouts.agent_env_seed`), never with a
+demonstration or evaluation seed. At evaluation the agent gets observations and a generator
+(``act(obs, rng)``), never the evaluation env: the harness rolls agents out with
+:func:`~basis_bench.rollouts.rollout`'s default ``share_env=False``, so an agent's
+``start_episode(env)``, if it has one, is not called. ``tests/test_agents.py`` walks the object
+graph an agent receives, on both paths, and steps every handle env to check its infos.
+
+The benchmark's suites are public code, so an agent *could* import a test task's definition, make
+its own envs, or reach past a handle env's wrapper (``env.unwrapped``, ``env.np_random``, a vector
+env's ``call`` / ``get_attr`` / ``set_attr``) to reset or step the engine itself; that is cheating
+by construction, not a leak, and a submission that does it is rejected.
 
 This module is what an agent author reads: :class:`Agent`, :class:`AgentConfig` and the
 interfaces of the two handles. The harness's implementation of the handles (step counting, the
@@ -80,16 +91,21 @@ class PretrainingSuite(abc.ABC):
 
     Envs made here are pre-training task ``k`` (``train/k``) of ``env_id`` with the task in the
     observation (``task_obs="onehot"``, the paper's input, or ``"vector"``, the task's weights
-    and scaled parameters) and the true reward of that task; ``reward_features`` and ``task`` are
-    not in their infos, and ``reset(options={"task": ...})`` is refused. Every step of every env
-    counts against ``env_steps``; past it they raise :class:`BudgetExceededError`.
+    and scaled parameters) and the true reward of that task. Their infos hold only the keys of
+    :data:`~basis_bench.agents.handles.AGENT_INFO_KEYS` (``final_obs`` / ``final_info`` of a
+    vector env's same-step autoreset, ``episode`` statistics), ``reset(seed=x)`` resets with a
+    seed of the suite's stream (:func:`~basis_bench.rollouts.agent_env_seed`; ``x = seed`` is
+    kept), and ``reset(options={"task": ...})`` is refused. Every step of every env counts
+    against ``env_steps``; past it they raise :class:`BudgetExceededError`.
 
     Attributes:
         env_id: the environment id.
         num_tasks: ``K``, the number of pre-training tasks (indices ``0 .. K-1``).
         env_steps: the environment-step budget of pre-training, all envs together.
-        seed: seed the envs' resets with this (``env.reset(seed=suite.seed)``); it is the
-            harness's pre-training stream, disjoint from demonstration and evaluation seeds.
+        seed: seed the envs' resets with this (``env.reset(seed=suite.seed)``; a vector env
+            gives sub-env ``i`` ``seed + i``); it starts the harness's pre-training stream,
+            disjoint from demonstration and evaluation seeds, and any other seed is folded
+            into that stream.
         progress: the harness asks for progress bars.
     """
 
@@ -150,16 +166,19 @@ class PretrainingSuite(abc.ABC):
 class IRLProblem(abc.ABC):
     """Demonstrations of a new task, as the harness gives them to ``Agent.fit``.
 
-    Envs made here are reward-free: reward 0, no task in the observation, no ``reward_features``
-    or ``task`` in their infos. Every step counts against ``env_steps``; past it they raise
-    :class:`BudgetExceededError`.
+    Envs made here are reward-free: reward 0, no task in the observation, and infos that hold
+    only a vector env's ``final_obs`` / ``final_info`` (see
+    :data:`~basis_bench.agents.handles.AGENT_INFO_KEYS`). ``reset(seed=x)`` resets with a seed
+    of the problem's stream (``x = seed`` is kept; any other seed is folded into it, so no
+    seed reproduces a demonstration or evaluation episode). Every step counts against
+    ``env_steps``; past it they raise :class:`BudgetExceededError`.
 
     Attributes:
         env_id: the environment id.
         demonstrations: the expert's transitions; no rewards, no task, an anonymised dataset id.
         env_steps: reward-free environment steps the agent may take (0: none).
         gradient_steps: the gradient-step budget of ``fit`` (``None``: the agent's default).
-        seed: seed the envs' resets with this.
+        seed: seed the envs' resets with this (it starts the harness's IRL stream).
         progress: the harness asks for progress bars.
     """
 

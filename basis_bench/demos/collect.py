@@ -81,12 +81,14 @@ def collect_episodes(
         with _progress_bar(progress) as bar:
             bar_task = bar.add_task(f"{env_id} {task.name}", total=transitions)
             # The first episode tells the horizon (episodes never end early), hence the total.
-            first = rollout(env, act, episode_seed(kind, seed, 0))
+            first = rollout(env, act, episode_seed(kind, seed, 0), share_env=True)
             total = episodes if episodes is not None else -(-transitions // len(first))
             bar.update(bar_task, total=total * len(first), advance=len(first))
             collected.append(first)
             seeds = [episode_seed(kind, seed, i) for i in range(1, total)]
-            for episode in run_episodes(env_id, task, act, seeds, workers=workers, env=env):
+            for episode in run_episodes(
+                env_id, task, act, seeds, workers=workers, env=env, share_env=True
+            ):
                 if len(episode) != len(first):
                     raise RuntimeError(
                         f"{env_id} gave episodes of {len(first)} and {len(episode)} steps; "

@@ -188,7 +188,8 @@ def weighting_report(
             on_row(rows[-1])
 
     seeds = episode_seeds("eval", seed, episodes)
-    own = list(run_episodes(env_id, task, load_expert(env_id, task), seeds, workers=workers))
+    expert = load_expert(env_id, task)
+    own = list(run_episodes(env_id, task, expert, seeds, workers=workers, share_env=True))
     add(
         f"expert {name} (T={default_temperature(env_id):g})",
         PolicyReturn("expert", tuple(float(e.total_return) for e in own)),

@@ -69,7 +69,7 @@ def evaluate(env_id: str, task, policy, episodes: int, seed: int, workers: int =
     ``eval`` stream of ``seed`` (the same in any number of worker processes)."""
     task = task_space(env_id).task(task)
     seeds = episode_seeds("eval", seed, episodes)
-    rollouts = run_episodes(env_id, task, policy, seeds, workers=workers)
+    rollouts = run_episodes(env_id, task, policy, seeds, workers=workers, share_env=True)
     name = getattr(policy, "kind", "policy")
     return PolicyReturn(name, tuple(float(e.total_return) for e in rollouts))
 

@@ -90,13 +90,24 @@ def collect_coverage(
     policies = coverage_policies(env_id, name) if policies is None else dict(policies)
     seeds = episode_seeds("eval", seed, episodes_per_source)
     if env_card(env_id).reward_features_function() is not None:
-        episodes = {s: list(run_episodes(env_id, name, p, seeds)) for s, p in policies.items()}
+        episodes = {
+            s: list(run_episodes(env_id, name, p, seeds, share_env=True))
+            for s, p in policies.items()
+        }
         return coverage_from_episodes(episodes, env_id=env_id, task=name, seed=seed)
     env = SuiteFeatures(gym.make(env_id, task=name))
     try:
         episodes = {
             source: list(
-                run_episodes(env_id, name, policy, seeds, env=env, log_info=("suite_features",))
+                run_episodes(
+                    env_id,
+                    name,
+                    policy,
+                    seeds,
+                    env=env,
+                    log_info=("suite_features",),
+                    share_env=True,
+                )
             )
             for source, policy in policies.items()
         }

@@ -246,13 +246,18 @@ class EvalRollout:
         return [e.total_return for e in self.episodes]
 
 
-def rollouts(env_id: str, task: str, policy, seed: int, n: int, on_episode=None) -> EvalRollout:
+def rollouts(
+    env_id: str, task: str, policy, seed: int, n: int, on_episode=None, *, share_env: bool = False
+) -> EvalRollout:
     """``n`` episodes of ``policy`` (``act(obs, rng)`` or a callable) on the ``eval`` stream of
     ``seed`` (:func:`~basis_bench.rollouts.run_episodes`), logging ``info["lane"]`` where the
-    env reports it; ``on_episode(done, n)`` is called after each episode."""
+    env reports it; ``on_episode(done, n)`` is called after each episode. ``share_env=True``
+    only for the expert and random references: an agent never gets the evaluation env."""
     episodes = []
     seeds = episode_seeds("eval", seed, n)
-    for episode in run_episodes(env_id, task, policy, seeds, log_info=("lane",)):
+    for episode in run_episodes(
+        env_id, task, policy, seeds, log_info=("lane",), share_env=share_env
+    ):
         episodes.append(episode)
         if on_episode is not None:
             on_episode(len(episodes), n)
@@ -306,12 +311,14 @@ def ensure_reference(
                         return json_path
         except Exception:  # unreadable: recompute
             pass
-    expert = rollouts(env_id, task, load_expert(env_id, task), seed, eval_episodes)
+    expert = rollouts(env_id, task, load_expert(env_id, task), seed, eval_episodes, share_env=True)
     n_actions = env_spaces(env_id)[1].n
-    rand = rollouts(env_id, task, random_policy(n_actions), seed, eval_episodes)
+    rand = rollouts(env_id, task, random_policy(n_actions), seed, eval_episodes, share_env=True)
     held = expert.episodes[: min(heldout_episodes, eval_episodes)]
     if heldout_episodes > eval_episodes:
-        held = rollouts(env_id, task, load_expert(env_id, task), seed, heldout_episodes).episodes
+        held = rollouts(
+            env_id, task, load_expert(env_id, task), seed, heldout_episodes, share_env=True
+        ).episodes
     arrays = {
         "obs": np.concatenate([e.observations[:-1] for e in held]),
         "actions": np.concatenate([e.actions for e in held]),
