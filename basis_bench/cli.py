@@ -25,6 +25,7 @@ from basis_bench.envs import env_ids, task_space
 from basis_bench.experts.cli import add_experts_commands
 from basis_bench.harness.cli import add_harness_commands
 from basis_bench.tasks import TaskSpace
+from basis_bench.version import __version__
 
 
 def cmd_envs(args: argparse.Namespace, console: Console) -> int:
@@ -104,6 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="basis-bench", description="A benchmark suite for inverse RL around BASIS."
     )
+    parser.add_argument("--version", action="version", version=f"basis-bench {__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
     envs = commands.add_parser("envs", help="list the environments and their task suites")
     envs.set_defaults(run=cmd_envs)

@@ -22,3 +22,13 @@ def test_the_installed_console_script_runs():
 def test_the_version_is_the_one_in_pyproject():
     pyproject = Path(__file__).parents[1] / "pyproject.toml"
     assert basis_bench.__version__ == tomllib.loads(pyproject.read_text())["project"]["version"]
+
+
+def test_version_flag(capsys):
+    import pytest
+
+    from basis_bench.cli import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0 and capsys.readouterr().out.strip() == "basis-bench 0.1.0"
