@@ -31,4 +31,7 @@ def test_version_flag(capsys):
 
     with pytest.raises(SystemExit) as exit_:
         main(["--version"])
-    assert exit_.value.code == 0 and capsys.readouterr().out.strip() == "basis-bench 0.1.0"
+    assert (
+        exit_.value.code == 0
+        and capsys.readouterr().out.strip() == f"basis-bench {basis_bench.__version__}"
+    )
