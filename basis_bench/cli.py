@@ -28,11 +28,17 @@ from basis_bench.tasks import TaskSpace
 
 
 def cmd_envs(args: argparse.Namespace, console: Console) -> int:
-    """Print the registered environments, then each one's task suite, a column per weight and
-    per parameter."""
+    """Print the registered environments, then each one's task suite (pre-training, validation
+    and test tasks), a column per weight and per parameter."""
     overview = Table(title="basis-bench environments", title_justify="left")
     overview.add_column("id", no_wrap=True)
-    for column in ("reward terms", "task parameters", "pre-training tasks", "test tasks"):
+    for column in (
+        "reward terms",
+        "task parameters",
+        "pre-training tasks",
+        "validation tasks",
+        "test tasks",
+    ):
         overview.add_column(column)
     for env_id in env_ids():
         space = task_space(env_id)
@@ -41,6 +47,7 @@ def cmd_envs(args: argparse.Namespace, console: Console) -> int:
             ", ".join(space.terms),
             ", ".join(space.param_names) or "none",
             str(len(space.train)),
+            ", ".join(t.name for t in space.val) or "none",
             ", ".join(t.name for t in space.test),
         )
     console.print(overview)
@@ -52,6 +59,8 @@ def cmd_envs(args: argparse.Namespace, console: Console) -> int:
 def _suite_table(env_id: str, space: TaskSpace) -> Table:
     caption = "weight of each reward term" + (", then task parameters: " if space.params else "")
     caption += "; ".join(p.describe() for p in space.params)
+    if space.val:
+        caption += "\nchoose hyper-parameters on the val task; the test task is for scoring only"
     table = Table(title=f"{env_id} tasks", title_justify="left", caption=caption)
     table.add_column("task", no_wrap=True)
     table.add_column("role")
@@ -59,7 +68,7 @@ def _suite_table(env_id: str, space: TaskSpace) -> Table:
         table.add_column(term, justify="right")
     for param in space.params:
         table.add_column(param.name.replace("_", " "), justify="right")
-    for role, tasks in (("train", space.train), ("test", space.test)):
+    for role, tasks in (("train", space.train), ("val", space.val), ("test", space.test)):
         for task in tasks:
             table.add_row(
                 task.name,

@@ -5,8 +5,24 @@ A *task* is one reward function of a multi-task environment. The environment dec
 * its **reward terms** (named features, e.g. ``collision`` or ``red``), computed every step as
   ``reward_features(s, a, s')``;
 * its **task parameters** (named scalars that shape those features, e.g. ``target_speed``);
-* a **suite**: the pre-training tasks (named ``train/0`` ... ``train/K-1``) and the test task(s)
-  (``test``, or ``test/1`` ... when there are several).
+* a **suite**: the pre-training tasks (named ``train/0`` ... ``train/K-1``), the validation
+  task(s) (``val``, or ``val/0``, ``val/1`` ... when there are several) and the test task(s)
+  (``test``, or ``test/0``, ``test/1`` ... when there are several).
+
+The roles do not share a reward: the test task differs from every pre-training task, and a
+validation task from every pre-training and test task, in its weights or parameters.
+
+* **pre-training** tasks are the ones an agent may pre-train on (with their rewards);
+* the **validation** task is where every hyper-parameter is chosen: tune on ``val``, never on
+  ``test``;
+* the **test** task is for scoring only; no setting is chosen by its return.
+
+A validation task is an IRL problem like the test task (demonstrations of it, ``load_expert``,
+``basis-bench demos make --task val``), not a pre-training task: it has no one-hot code
+(:meth:`TaskSpace.onehot`), and no agent pre-trains on it. Its expert is built like the test
+task's (Fruit's planner plans for any weights; a driving expert's committed DQN, trained on the
+pre-training and test tasks, is conditioned on the val task and searches the simulator with its
+true reward).
 
 A task fixes a value for every parameter and a weight for every term, and the true reward is
 exactly ``reward = weights . reward_features``. Suites are explicit values in code, never drawn at
@@ -83,6 +99,13 @@ class TaskSpace:
             ``train/0``, ``train/1``, ... in this order.
         test_specs: the test task(s), same form; named ``test`` (one) or ``test/0``,
             ``test/1``, ...
+        val_specs: the validation task(s), same form; named ``val`` (one) or ``val/0``,
+            ``val/1``, ... Optional (an env without one has no ``val``); where given, each must
+            differ from every pre-training and test task in its weights or parameters.
+
+    Raises:
+        ValueError: a validation task equal (weights and parameters) to a pre-training or test
+            task.
     """
 
     env_id: str
@@ -90,6 +113,17 @@ class TaskSpace:
     params: tuple[Param, ...]
     train_specs: tuple[tuple[Mapping, Mapping], ...]
     test_specs: tuple[tuple[Mapping, Mapping], ...]
+    val_specs: tuple[tuple[Mapping, Mapping], ...] = ()
+
+    def __post_init__(self) -> None:
+        others = {_key(t): t.name for t in (*self.train, *self.test)}
+        for task in self.val:
+            if _key(task) in others:
+                raise ValueError(
+                    f"validation task {task.name!r} of {self.env_id} has the weights and "
+                    f"parameters of {others[_key(task)]!r}; a validation task must differ from "
+                    "every pre-training and test task"
+                )
 
     # ------------------------------------------------------------------ the suite
     @property
@@ -100,14 +134,23 @@ class TaskSpace:
     @property
     def test(self) -> tuple[Task, ...]:
         """The test task(s): ``test`` when there is one, else ``test/0``, ``test/1``, ..."""
-        if len(self.test_specs) == 1:
-            return (self._build("test", *self.test_specs[0]),)
-        return tuple(self._build(f"test/{i}", w, p) for i, (w, p) in enumerate(self.test_specs))
+        return self._named("test", self.test_specs)
+
+    @property
+    def val(self) -> tuple[Task, ...]:
+        """The validation task(s): ``val`` when there is one, else ``val/0``, ``val/1``, ...
+        (empty for an env that declares none)."""
+        return self._named("val", self.val_specs)
 
     @property
     def tasks(self) -> dict[str, Task]:
-        """Every task of the suite by name, pre-training tasks first."""
-        return {t.name: t for t in (*self.train, *self.test)}
+        """Every task of the suite by name: pre-training tasks, then test, then validation."""
+        return {t.name: t for t in (*self.train, *self.test, *self.val)}
+
+    def _named(self, prefix: str, specs) -> tuple[Task, ...]:
+        if len(specs) == 1:
+            return (self._build(prefix, *specs[0]),)
+        return tuple(self._build(f"{prefix}/{i}", w, p) for i, (w, p) in enumerate(specs))
 
     @property
     def param_names(self) -> tuple[str, ...]:
@@ -241,6 +284,11 @@ class TaskSpace:
 
     def task_obs_size(self, mode: str) -> int:
         return len(self.train_specs) if mode == "onehot" else len(self.terms) + len(self.params)
+
+
+def _key(task: Task) -> tuple:
+    """What makes two tasks the same reward: their weights and parameters (not their names)."""
+    return tuple(task.weights.items()), tuple(task.params.items())
 
 
 def _finite(value, what: str, env_id: str) -> float:

@@ -18,6 +18,32 @@ def test_envs_lists_every_env_and_task(capsys):
     assert "orange" in out and "preferred" in out
 
 
+def test_envs_lists_each_env_s_val_task(capsys):
+    import basis_bench
+
+    assert main(["envs"]) == 0
+    out = capsys.readouterr().out
+    assert "validation tasks" in out and "choose hyper-parameters on the val task" in out
+    rows = [line for line in out.splitlines() if line.strip("│┃ ").startswith("val ")]
+    assert len(rows) == 3  # one row per env, role val
+    for row, env_id in zip(rows, basis_bench.ENV_IDS):
+        cells = [c.strip() for c in row.strip("│┃").split("│")]
+        val = basis_bench.task_space(env_id).task("val")
+        assert cells[:2] == ["val", "val"]
+        assert cells[2:] == [f"{v:g}" for v in (*val.weights.values(), *val.params.values())]
+
+
+def test_demos_make_val(tmp_path, capsys):
+    args = ["demos", "make", "--env", "BasisFruit-v1", "--task", "val", "--episodes", "1"]
+    assert main([*args, "--root", str(tmp_path)]) == 0
+    dataset_id = capsys.readouterr().out.split("wrote ")[1].split(":")[0].strip()
+    assert dataset_id == "basis-bench/fruit-val-planner-t0p01-s0-v1"
+    assert main(["demos", "show", dataset_id, "--root", str(tmp_path), "--json"]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert shown["task"]["name"] == "val"
+    assert shown["task"]["weights"] == {"red": 0.0, "orange": 0.65, "green": 0.35}
+
+
 def test_console_script_is_installed():
     result = subprocess.run(
         [sys.executable, "-m", "basis_bench.cli", "envs"], capture_output=True, text=True

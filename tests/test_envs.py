@@ -109,6 +109,29 @@ def test_every_suite_task_can_be_made_and_switched_to(env_id):
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
+def test_val_task_resolves_by_name_everywhere(env_id):
+    """``val`` is a task name like ``test``: in the env, at reset, for the expert and in a
+    dataset id (a suite name, so without the hash a custom task gets)."""
+    from basis_bench.demos.store import default_dataset_id
+    from basis_bench.experts import expert_description, load_expert
+
+    val = basis_bench.task_space(env_id).task("val")
+    env = gym.make(env_id, task="val")
+    assert env.unwrapped.task == val
+    _, info = env.reset(seed=0, options={"task": "train/1"})
+    assert info["task"].name == "train/1"
+    _, info = env.reset(seed=0, options={"task": "val"})
+    assert info["task"] == val
+    _, reward, *_, info = env.step(1)
+    assert info["task"] == val and reward == float(val.weight_vector() @ info["reward_features"])
+    assert load_expert(env_id, "val").temperature is not None
+    dataset_id = default_dataset_id(env_id, "val", expert_description(env_id), 0)
+    assert "-val-" in dataset_id and dataset_id == default_dataset_id(
+        env_id, val.to_dict(), expert_description(env_id), 0
+    )
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
 def test_observation_holds_no_task_unless_asked(env_id):
     space = basis_bench.task_space(env_id)
     plain = gym.make(env_id)

@@ -15,7 +15,7 @@ ENV_IDS = basis_bench.ENV_IDS
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_suites_are_explicit_and_complete(env_id):
     space = basis_bench.task_space(env_id)
-    assert len(space.train) >= 3 and len(space.test) >= 1
+    assert len(space.train) >= 3 and len(space.test) >= 1 and len(space.val) >= 1
     names = list(space.tasks)
     assert len(names) == len(set(names)), "task names are unique"
     for task in space.tasks.values():
@@ -150,3 +150,93 @@ def test_task_is_a_plain_value():
     task = Task("t", {"a": 1.0}, {})
     assert task.weight_vector().tolist() == [1.0]
     assert task.to_dict() == {"name": "t", "weights": {"a": 1.0}, "params": {}}
+
+
+# ---------------------------------------------------------------------- the validation task
+def _reward(task):
+    return tuple(task.weights.values()), tuple(task.params.values())
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_every_env_has_a_val_task_disjoint_from_train_and_test(env_id):
+    space = basis_bench.task_space(env_id)
+    assert [t.name for t in space.val] == ["val"]
+    (val,) = space.val
+    assert space.task("val") == val and space.tasks["val"] == val
+    assert list(space.tasks) == [*(t.name for t in space.train), "test", "val"]
+    others = [*space.train, *space.test]
+    assert _reward(val) not in {_reward(t) for t in others}
+    if space.params:  # driving: every suite task has the same weights, so the params differ
+        assert all(val.params != t.params for t in others)
+        assert all(val.params[p] != space.test[0].params[p] for p in space.param_names)
+    else:  # Fruit: no params, so the weights differ
+        assert all(val.weights != t.weights for t in others)
+
+
+def test_val_tasks():
+    fruit = basis_bench.task_space("BasisFruit-v1")
+    assert fruit.task("val").weights == {"red": 0.0, "orange": 0.65, "green": 0.35}
+    highway = basis_bench.task_space("BasisHighway-v0")
+    assert highway.task("val").params == {
+        "target_speed": 22.0,
+        "target_gap": 15.0,
+        "preferred_lane": 2.0,
+    }
+    assert highway.task("val").weights == highway.task("test").weights
+    roundabout = basis_bench.task_space("BasisRoundabout-v0")
+    assert roundabout.task("val").params == {
+        "target_speed": 6.0,
+        "target_gap": 25.0,
+        "preferred_lane": 0.0,
+    }
+
+
+@pytest.mark.parametrize("env_id", ["BasisHighway-v0", "BasisRoundabout-v0"])
+@pytest.mark.parametrize("name", ["val", "test"])
+def test_driving_val_and_test_behaviour_is_not_seen_in_pretraining(env_id, name):
+    """The suites' rule: every pre-training task preferring the lane of the val (or test) task
+    targets a speed at least 2 m/s away from its target speed."""
+    space = basis_bench.task_space(env_id)
+    task = space.task(name)
+    same_lane = [
+        t for t in space.train if t.params["preferred_lane"] == task.params["preferred_lane"]
+    ]
+    assert same_lane
+    assert all(abs(t.params["target_speed"] - task.params["target_speed"]) >= 2 for t in same_lane)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_val_is_not_in_the_onehot_suite(env_id):
+    space = basis_bench.task_space(env_id)
+    assert space.task_obs_size("onehot") == len(space.train)
+    with pytest.raises(ValueError, match="'val' is not a pre-training task"):
+        space.onehot(space.task("val"))
+    with pytest.raises(ValueError, match="not a pre-training task"):
+        gym.make(env_id, task="val", task_obs="onehot")
+    env = gym.make(env_id, task="train/0", task_obs="onehot")
+    with pytest.raises(ValueError, match="not a pre-training task"):
+        env.reset(options={"task": "val"})
+
+
+def test_val_tasks_are_named_like_test_tasks_and_must_differ():
+    from basis_bench.tasks import TaskSpace
+
+    def space(val_specs=()):
+        return TaskSpace(
+            env_id="Toy-v0",
+            terms=("a", "b"),
+            params=(),
+            train_specs=(({"a": 1, "b": 0}, {}), ({"a": 0, "b": 1}, {})),
+            test_specs=(({"a": 0.3, "b": 0.7}, {}),),
+            val_specs=val_specs,
+        )
+
+    assert space().val == () and "val" not in space().tasks
+    with pytest.raises(ValueError, match="unknown task 'val'"):
+        space().task("val")
+    two = space(((({"a": 0.6, "b": 0.4}), {}), ({"a": 0.2, "b": 0.8}, {})))
+    assert [t.name for t in two.val] == ["val/0", "val/1"]
+    assert two.task("val/1").weights == {"a": 0.2, "b": 0.8}
+    for clash, name in (({"a": 1, "b": 0}, "train/0"), ({"a": 0.3, "b": 0.7}, "test")):
+        with pytest.raises(ValueError, match=f"has the weights and parameters of '{name}'"):
+            space(((clash, {}),))

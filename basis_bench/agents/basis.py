@@ -139,9 +139,8 @@ class BasisConfig(AgentConfig):
     irl_finetune_phi: bool = False
     irl_task_code: str = "best"  # "best" or "mean", see the module docstring
     irl_target_tau: float = 0.005
-    # Act by sampling the fitted MaxEnt policy softmax(Q / irl_bc_temperature) (True: argmax):
-    # a deterministic policy can get stuck turning in place where the expert's Q ties, and the
-    # expert itself samples.
+    # Act by sampling the fitted MaxEnt policy softmax(Q / irl_bc_temperature), the model the BC
+    # loss fits and the way the Boltzmann demonstrator acts (True: its argmax).
     act_greedy: bool = False
 
     DEFAULTS_KEY: ClassVar[str] = "basis"  # per-env defaults: the env cards' agent_defaults

@@ -52,6 +52,10 @@ FRUIT_TASKS = TaskSpace(
     # red-only pre-training expert (see BasisFruitEnv), so that task would ask for no behaviour
     # of its own.
     test_specs=(({"red": 0.65, "orange": 0.35, "green": 0.0}, {}),),
+    # The validation task, where hyper-parameters are chosen: the test task's 0.65 / 0.35 split
+    # over two other colours (red, the test task's main colour, at 0), the same kind of problem
+    # without the test's reward. Its expert also clearly beats every single-colour expert.
+    val_specs=(({"red": 0.0, "orange": 0.65, "green": 0.35}, {}),),
 )
 
 PAPER_TEST_WEIGHTS = {"red": 0.8, "orange": 0.2, "green": 0.0}
@@ -99,7 +103,10 @@ class BasisFruitEnv(MultiTaskMixin, MiniGridEnv):
     orange is then rarely worth a detour, and their expert does no better than the red-only
     expert of ``train/0``, so that task would ask for nothing pre-training had not shown
     (``basis-bench experts --weights 0.8,0.2,0`` measures it; ``docs/decisions.md`` has the
-    numbers).
+    numbers). The validation task ``val``, on which hyper-parameters are chosen (the test task
+    is for scoring only), weighs red 0, orange 0.65, green 0.35: its expert picks about 80 %
+    orange and 20 % green fruit and clearly out-scores every single-colour expert too
+    (``basis-bench experts --weights 0,0.65,0.35``).
 
     **Termination**: never; **truncation** after ``max_steps`` (256) steps.
 
@@ -118,14 +125,17 @@ class BasisFruitEnv(MultiTaskMixin, MiniGridEnv):
     ``gym.make_vec("BasisFruit-v1", num_envs=256, vectorization_mode="vector_entry_point")``.
 
     Arguments:
-        task: a task name (``"train/0"``, ``"test"``...), a :class:`~basis_bench.tasks.Task` or a
-            mapping ``{"weights": ...}``; ``reset(options={"task": ...})`` switches it.
+        task: a task name (``"train/0"``, ``"val"``, ``"test"``...), a
+            :class:`~basis_bench.tasks.Task` or a mapping ``{"weights": ...}``;
+            ``reset(options={"task": ...})`` switches it.
         task_obs: ``None`` (default), ``"onehot"`` or ``"vector"``.
         max_steps: episode length.
         render_mode: ``"rgb_array"`` or ``"human"``.
 
     **Version History**
 
+    * v1 (2026-12-15, later): the validation task ``val`` added; additive, every existing task
+      behaves as before, so the id is unchanged.
     * v1 (2026-12-15): the test task weighs red 0.65 / orange 0.35 (v0 began with the paper's
       0.8 / 0.2 and later used 0.6 / 0.4, both under the v0 id); ``BasisFruit-v0`` now refuses
       to load and names v1.

@@ -42,6 +42,12 @@ HIGHWAY_TASKS = TaskSpace(
     ),
     # The paper's test task: 28 m/s, 10 m to the vehicle ahead, left lane.
     test_specs=(_task_of(28, 10, 0),),
+    # The validation task, where hyper-parameters are chosen, placed like the test task: every
+    # task that prefers its lane (the right one; the test task's is the left) targets a speed
+    # at least 2 m/s away from its 22 m/s (and a gap at least 5 m away from its 15 m), so its
+    # behaviour is not seen in pre-training either; it differs from the test task in every
+    # parameter.
+    val_specs=(_task_of(22, 15, 2),),
 )
 
 
@@ -66,7 +72,9 @@ class BasisHighwayEnv(DrivingTaskMixin, HighwayEnvFast):
     **Reward**: ``weights . reward_features`` over ``(collision, lane, speed, gap)`` with task
     parameters ``target_speed``, ``target_gap``, ``preferred_lane``. Every suite task weighs them
     ``(-1, 0.3, 0.4, 0.3)``. Pre-training tasks ``train/0-9`` differ in their parameters; the test
-    task ``test`` is the paper's (28 m/s, 10 m, left lane 0).
+    task ``test`` is the paper's (28 m/s, 10 m, left lane 0); the validation task ``val``, on
+    which hyper-parameters are chosen (the test task is for scoring only), asks for 22 m/s,
+    15 m, right lane 2.
 
     **Termination**: never; **truncation** after ``duration`` (30) steps. A crash freezes the
     episode in an absorbing state until then.
@@ -75,8 +83,9 @@ class BasisHighwayEnv(DrivingTaskMixin, HighwayEnvFast):
     ``action``.
 
     Arguments:
-        task: a task name (``"train/3"``, ``"test"``), a :class:`~basis_bench.tasks.Task` or a
-            mapping ``{"weights": ..., "params": ...}``; ``reset(options={"task": ...})`` switches.
+        task: a task name (``"train/3"``, ``"val"``, ``"test"``), a
+            :class:`~basis_bench.tasks.Task` or a mapping ``{"weights": ..., "params": ...}``;
+            ``reset(options={"task": ...})`` switches.
         task_obs: ``None`` (default), ``"onehot"`` or ``"vector"``.
         config: overrides of :meth:`default_config` (highway-env's knobs and ours).
         render_mode: ``"rgb_array"`` or ``"human"`` (set ``SDL_VIDEODRIVER=offscreen`` headless).
@@ -85,6 +94,8 @@ class BasisHighwayEnv(DrivingTaskMixin, HighwayEnvFast):
 
     **Version History**
 
+    * v0 (2026-12-15): the validation task ``val`` added; additive, every existing task
+      behaves as before, so the id is unchanged.
     * v0: initial release.
     """
 

@@ -39,6 +39,13 @@ ROUNDABOUT_TASKS = TaskSpace(
         _task_of(4, 35, 1),
     ),
     test_specs=(_task_of(10, 12, 1),),
+    # The validation task, where hyper-parameters are chosen, placed like the test task: every
+    # task that prefers its lane (the inner one; the test task's is the outer) targets a speed
+    # at least 2 m/s away from its 6 m/s (and a gap at least 5 m away from its 25 m), so its
+    # behaviour is not seen in pre-training either; it differs from the test task in every
+    # parameter. Slower than the test task, it stays longer on the ring, where the lane term
+    # counts.
+    val_specs=(_task_of(6, 25, 0),),
 )
 
 
@@ -63,7 +70,9 @@ class BasisRoundaboutEnv(DrivingTaskMixin, ConnectedLaneRoundaboutEnv):
     **Reward**: ``weights . reward_features`` over ``(collision, lane, speed, gap)`` with task
     parameters ``target_speed``, ``target_gap``, ``preferred_lane`` (0 inner ring lane, 1
     outer; entry and exit roads have one lane, where the lane term is 0). Every suite task
-    weighs them ``(-1, 0.2, 0.5, 0.3)``; the test task is 10 m/s, 12 m, outer lane.
+    weighs them ``(-1, 0.2, 0.5, 0.3)``; the test task is 10 m/s, 12 m, outer lane; the
+    validation task ``val``, on which hyper-parameters are chosen (the test task is for scoring
+    only), is 6 m/s, 25 m, inner lane.
 
     **Termination**: never; **truncation** after ``duration`` (20) steps. A crash freezes the
     episode in an absorbing state until then.
@@ -74,6 +83,8 @@ class BasisRoundaboutEnv(DrivingTaskMixin, ConnectedLaneRoundaboutEnv):
 
     **Version History**
 
+    * v0 (2026-12-15): the validation task ``val`` added; additive, every existing task
+      behaves as before, so the id is unchanged.
     * v0: initial release.
     """
 

@@ -26,8 +26,7 @@ another.
 **Targets**: with ``target_update_interval = 0`` (default), ``V(s')`` comes from ``Q`` itself,
 with its gradient: the objective exactly as written, a function of ``Q`` alone. With ``k > 0``
 it comes from a copy of ``Q`` refreshed every ``k`` steps, without gradient (the setting
-IQ-Learn's users report, ``k = 4``). The default was chosen on Fruit, where ``k = 4`` did worse
-online (``docs/decisions.md``).
+IQ-Learn's users report, ``k = 4``). The default is ``k = 0``, the objective as written.
 """
 
 from __future__ import annotations
@@ -76,7 +75,7 @@ class IQLearnConfig(AgentConfig):
     gradient_steps: int = BasisConfig.irl_gradient_steps  # BASIS irl_gradient_steps
     batch_size: int = BasisConfig.irl_batch_size  # BASIS irl_batch_size; online: half policy
     learning_rate: float = BasisConfig.irl_learning_rate  # BASIS irl_learning_rate (IQ-Learn 1e-4)
-    target_update_interval: int = 0  # ours, measured on Fruit (module docstring); users: 4
+    target_update_interval: int = 0  # ours: V(s') from Q itself (module docstring); users: 4
     max_grad_norm: float = BasisConfig.max_grad_norm  # BASIS
     online: bool | None = None  # None: online iff the problem gives env steps
     num_envs: int = 16  # ours: online envs stepped together (Fruit's batched engine is cheap)
