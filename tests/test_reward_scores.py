@@ -57,7 +57,7 @@ def test_coverage_mixture_holds_every_source(fruit):
     assert fruit.source_shares() == {name: 0.2 for name in expected}
     assert fruit.episodes_per_source == {name: 2 for name in expected}
     assert set(fruit.sources) == set(expected)
-    assert set(fruit.task_features) == {"train/0", "train/1", "train/2", "test"}
+    assert set(fruit.task_features) == {"train/0", "train/1", "train/2", "test", "val"}
     # the random policy's transitions are the first 2 episodes of the eval stream of seed 0
     random_eps = collect_episodes(
         FRUIT, "test", random_policy(4), episodes=2, seed=0, kind="eval", progress=False
@@ -168,7 +168,7 @@ def test_driving_coverage_logs_every_tasks_features_and_rows_compute():
     np.testing.assert_array_equal(coverage.next_obs, reference.observations[1:])
     np.testing.assert_array_equal(coverage.reward_features, reference.reward_features)
     tasks = m.reference_rewards(HIGHWAY, "test", coverage)
-    assert set(coverage.task_features) == {f"train/{k}" for k in range(10)} | {"test"}
+    assert set(coverage.task_features) == {f"train/{k}" for k in range(10)} | {"test", "val"}
     # another task's parameters give other features on the same transitions
     assert not np.array_equal(coverage.task_features["train/0"], coverage.reward_features)
     true = _scores(tasks["true"], coverage)
