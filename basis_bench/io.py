@@ -9,6 +9,7 @@ NaN and infinities as ``null``, and read back as data only (no pickle, no consta
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import math
@@ -25,6 +26,7 @@ __all__ = [
     "atomic_write",
     "atomic_write_bytes",
     "atomic_write_json",
+    "describe_os_error",
     "json_ready",
     "read_json",
     "sha256_arrays",
@@ -81,6 +83,31 @@ def atomic_write_json(path: str | os.PathLike, data: dict) -> Path:
     """Write ``data`` as indented JSON with sorted keys to ``path`` atomically."""
     text = json.dumps(json_ready(data), indent=2, sort_keys=True, allow_nan=False) + "\n"
     return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+_CAUSES = {
+    errno.ENOSPC: "disk full",
+    errno.EDQUOT: "disk quota exceeded",
+    errno.EROFS: "read-only file system",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "operation not permitted",
+    errno.ENOENT: "no such file or folder",
+    errno.ENOTDIR: "a part of the path is a file, not a folder",
+    errno.EISDIR: "is a folder, not a file",
+    errno.EIO: "input/output error (a failing disk or a lost network file system)",
+    errno.ENAMETOOLONG: "file name too long",
+    errno.EMFILE: "too many open files",
+    errno.EFBIG: "file too large for the file system",
+}
+
+
+def describe_os_error(error: OSError) -> str:
+    """What went wrong with a file, in words: ``"disk full (ENOSPC)"``, ``"permission denied
+    (EACCES)"``, ...; the error's own text for a cause without a name here."""
+    code = getattr(error, "errno", None)
+    name = errno.errorcode.get(code) if isinstance(code, int) else None
+    cause = _CAUSES.get(code) or getattr(error, "strerror", None) or str(error) or repr(error)
+    return f"{cause} ({name})" if name else cause
 
 
 def _reject_constant(name: str):

@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import errno
 import json
+import os
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import minari
@@ -451,20 +456,107 @@ def test_overwrite_needs_force(episodes, written):
     assert leftovers == [], leftovers  # no staging or replaced folders remain
 
 
-def test_failed_write_leaves_nothing(episodes, tmp_path, monkeypatch):
+@pytest.mark.parametrize(
+    "error",
+    [RuntimeError("disk full"), OSError(errno.ENOSPC, "disk full"), KeyboardInterrupt("disk full")],
+)
+def test_failed_write_leaves_nothing(episodes, tmp_path, monkeypatch, error):
     import basis_bench.demos.store as store_module
 
     def fail(*args):
-        raise RuntimeError("disk full")
+        raise error
 
     monkeypatch.delenv("MINARI_DATASETS_PATH", raising=False)
     monkeypatch.setattr(store_module, "_update_minari_metadata", fail)
-    with pytest.raises(RuntimeError, match="disk full"):
+    with pytest.raises(type(error), match="disk full"):
         write_dataset(episodes, env_id=FRUIT, task="test", expert=EXPERT, seed=0, root=tmp_path)
     assert list_datasets(tmp_path) == [] and list(tmp_path.rglob(".*")) == []
-    import os
-
     assert "MINARI_DATASETS_PATH" not in os.environ  # restored after the write
+
+
+KILLED_WRITE = """
+import os, signal, sys
+import basis_bench.demos.store as store
+from basis_bench.demos import collect_episodes, write_dataset
+
+def killed(*args):
+    os.kill(os.getpid(), signal.SIGKILL)  # dies inside the write, its staging folder made
+
+store._create_minari_dataset = killed
+episodes = collect_episodes("BasisFruit-v1", "test", lambda o, r: 0, episodes=1, seed=0,
+                            progress=False)
+write_dataset(episodes, env_id="BasisFruit-v1", task="test", expert={"kind": "random"}, seed=0,
+              root=sys.argv[1])
+"""
+
+
+def test_a_killed_write_leaves_a_staging_folder_the_next_write_removes(episodes, tmp_path):
+    repo = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=str(repo))
+    killed = subprocess.run(
+        [sys.executable, "-c", KILLED_WRITE, str(tmp_path)], env=env, capture_output=True
+    )
+    assert killed.returncode == -9, killed.stderr.decode()[-2000:]
+    left = [p.name for p in tmp_path.iterdir() if p.name.startswith(".staging-")]
+    assert len(left) == 1, left
+    pid = int(left[0].split("-")[1])
+    assert pid > 0 and pid != os.getpid()  # the name says who wrote it
+    write_dataset(episodes, env_id=FRUIT, task="test", expert=EXPERT, seed=0, root=tmp_path)
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+    assert len(list_datasets(tmp_path)) == 1
+
+
+def test_only_stale_staging_folders_are_removed(tmp_path):
+    from basis_bench.demos.store import STALE_AFTER_S, _host_tag, remove_stale_folders
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], stdout=-1)
+    dead = int(gone.stdout)
+    host = _host_tag()
+    now = time.time()
+
+    def folder(name: str, age: float) -> Path:
+        path = tmp_path / name
+        (path / "basis-bench").mkdir(parents=True)
+        os.utime(path, (now - age, now - age))
+        return path
+
+    stale = [
+        folder(f".staging-{dead}-{host}-abc", 60),  # its writer is gone
+        folder(".staging-q1w2e3", STALE_AFTER_S + 60),  # unnamed (older versions), a day old
+        folder(f".staging-{os.getpid()}-elsewhere-abc", STALE_AFTER_S + 60),  # a day old
+    ]
+    kept = [
+        folder(f".staging-{os.getpid()}-{host}-abc", 60),  # a write of this process
+        folder(f".staging-{dead}-{host}-new", -60),  # newer than the write that looks
+        folder(f".staging-{dead}-elsewhere-abc", 60),  # another machine's pid: not ours to test
+        folder(".staging-q1w2e3r4", 60),  # unnamed and recent
+        folder("basis-bench", STALE_AFTER_S + 60),  # not a staging folder
+    ]
+    # A write killed between moving the old dataset aside and moving the new one in: the old
+    # one goes back.
+    replaced = tmp_path / "basis-bench" / f".replaced-{dead}-{host}-xyz"
+    (replaced / "fruit-test-random-greedy-s0-v1" / "data").mkdir(parents=True)
+    os.utime(replaced, (now - 60, now - 60))
+    assert sorted(remove_stale_folders(tmp_path, now)) == sorted(stale)
+    assert remove_stale_folders(tmp_path / "basis-bench", now) == [replaced]
+    assert all(p.is_dir() for p in kept) and not any(p.exists() for p in stale)
+    assert (tmp_path / "basis-bench" / "fruit-test-random-greedy-s0-v1" / "data").is_dir()
+
+
+def test_demos_make_reports_a_full_disk_in_one_line(tmp_path, monkeypatch, capsys):
+    import basis_bench.demos.store as store_module
+    from basis_bench.cli import main
+
+    def full(staging, *args):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(staging / "x.hdf5"))
+
+    monkeypatch.setattr(store_module, "_create_minari_dataset", full)
+    argv = ["demos", "make", "--env", FRUIT, "--episodes", "1", "--root", str(tmp_path)]
+    assert main(argv) == 1
+    out = capsys.readouterr().out
+    assert "Traceback" not in out and "disk full (ENOSPC)" in out and "x.hdf5" in out, out
+    assert [line for line in out.splitlines() if line.startswith("error:")]
+    assert [p for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
 
 @pytest.mark.parametrize(
@@ -524,3 +616,18 @@ def test_parallel_collection_gives_the_same_episodes():
     one = collect_episodes(**args, progress=False)
     two = collect_episodes(**args, progress=False, workers=2)
     assert data_sha256(one) == data_sha256(two)
+
+
+def test_demos_make_interrupted_writes_nothing(tmp_path, monkeypatch, capsys):
+    import basis_bench.demos.collect as collect
+    from basis_bench.cli import main
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(collect, "collect_episodes", interrupted)
+    argv = ["demos", "make", "--env", FRUIT, "--episodes", "1", "--root", str(tmp_path)]
+    assert main(argv) == 130
+    out = capsys.readouterr().out
+    assert "interrupted: nothing written" in out and "Traceback" not in out
+    assert list(tmp_path.iterdir()) == []

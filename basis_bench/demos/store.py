@@ -40,7 +40,9 @@ actions, return statistics, package versions, creation time and the checksums.
   keys, so an edited record (a changed task, say) is caught too.
 
 **Writes are atomic**: the dataset is built in a hidden staging folder under the root and renamed
-into place; an existing dataset is only replaced with ``force=True``.
+into place; an existing dataset is only replaced with ``force=True``. The staging folder is
+removed on any error; its name, ``.staging-<pid>-<host>-<random>``, says which process wrote it,
+so that the next write removes what a killed one left (see :func:`remove_stale_folders`).
 """
 
 from __future__ import annotations
@@ -52,8 +54,11 @@ import json
 import os
 import re
 import shutil
+import socket
+import stat
 import tempfile
 import threading
+import time
 import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -82,6 +87,7 @@ __all__ = [
     "NAMESPACE",
     "RECORD_KEY",
     "StoredDataset",
+    "check_dataset_id",
     "data_sha256",
     "dataset_dir",
     "dataset_root",
@@ -89,6 +95,7 @@ __all__ = [
     "list_datasets",
     "read_record",
     "read_stored",
+    "remove_stale_folders",
     "write_dataset",
 ]
 
@@ -117,6 +124,11 @@ _FEATURES_INFO = "reward_features"
 _ID_RE = re.compile(r"^(?:[-_\w][-_\w/]*[-_\w]+/)?[-_\w]+?-v\d+$")
 # create_dataset_from_buffers reads the root from this variable only, so writes set it briefly.
 _MINARI_ENV_LOCK = threading.Lock()
+_STAGING = ".staging-"  # under the root: a dataset being built
+_REPLACED = ".replaced-"  # beside a dataset replaced with force=True: the old one, going away
+STALE_AFTER_S = 24 * 3600
+"""A staging folder this old is removed whoever wrote it (another machine's, or one named
+before the folders carried their writer's pid): no write takes a day."""
 
 
 # ---------------------------------------------------------------------- paths and ids
@@ -237,12 +249,15 @@ def write_dataset(
     if target.exists() and not force:
         raise DatasetExistsError(_exists_message(dataset_id, target))
 
+    started = time.time()
     env = gym.make(env_id, task=task.to_dict())  # its spec carries the task for Minari
     try:
         stream = _check_episodes(episodes, env, space, task, seed)
         record = _make_record(dataset_id, env_id, env, space, task, expert, seed, stream, episodes)
         base.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=".staging-", dir=base))
+        remove_stale_folders(base, started)
+        remove_stale_folders(target.parent, started)
+        staging = Path(tempfile.mkdtemp(prefix=_writer_prefix(_STAGING), dir=base))
         try:
             staged = staging / dataset_id
             _create_minari_dataset(staging, dataset_id, env, episodes, task, expert, seed)
@@ -433,7 +448,7 @@ def _install(staged: Path, target: Path, dataset_id: str, force: bool) -> None:
     old = None
     if force and target.exists():
         # Linux cannot swap two folders in one rename: move the old one aside, then drop it.
-        old = Path(tempfile.mkdtemp(prefix=f".replaced-{target.name}-", dir=target.parent))
+        old = Path(tempfile.mkdtemp(prefix=_writer_prefix(_REPLACED), dir=target.parent))
         os.rename(target, old / target.name)
     try:
         os.rename(staged, target)  # fails if a non-empty folder is there (a concurrent writer)
@@ -446,6 +461,78 @@ def _install(staged: Path, target: Path, dataset_id: str, force: bool) -> None:
     finally:
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
+
+
+def _host_tag() -> str:
+    return re.sub(r"[^A-Za-z0-9.]", "_", socket.gethostname()) or "host"
+
+
+def _writer_prefix(kind: str) -> str:
+    """``<kind><pid>-<host>-``: the start of the name of a folder this process writes."""
+    return f"{kind}{os.getpid()}-{_host_tag()}-"
+
+
+def _writer(name: str) -> tuple[int, str] | None:
+    """``(pid, host)`` of the process that made the folder ``name``, if the name says."""
+    for kind in (_STAGING, _REPLACED):
+        if name.startswith(kind):
+            pid, _, rest = name[len(kind) :].partition("-")
+            host, dash, _ = rest.partition("-")
+            if pid.isdigit() and int(pid) > 0 and dash:
+                return int(pid), host
+    return None
+
+
+def _process_gone(pid: int) -> bool:
+    if pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except OSError:  # PermissionError: it exists, another user's
+        return False
+    return False
+
+
+def remove_stale_folders(folder: str | os.PathLike, before: float | None = None) -> list[Path]:
+    """Remove the staging and replaced folders that killed writes left in ``folder``; return them.
+
+    A folder is stale when it is older than ``before`` (default now; a write passes its start)
+    and its writer, a process of this machine, is gone; or when it is older than
+    :data:`STALE_AFTER_S` whoever wrote it. A stale *replaced* folder whose dataset is missing
+    (the writer died between moving the old dataset aside and moving the new one in) is moved
+    back into place rather than removed.
+    """
+    folder = Path(folder)
+    before = time.time() if before is None else before
+    removed: list[Path] = []
+    try:
+        entries = list(folder.iterdir())
+    except OSError:
+        return removed
+    host = _host_tag()
+    for entry in entries:
+        if not entry.name.startswith((_STAGING, _REPLACED)):
+            continue
+        try:
+            info = entry.lstat()
+        except OSError:
+            continue
+        if not stat.S_ISDIR(info.st_mode) or info.st_mtime >= before:
+            continue
+        writer = _writer(entry.name)
+        gone = writer is not None and writer[1] == host and _process_gone(writer[0])
+        if not (gone or info.st_mtime < before - STALE_AFTER_S):
+            continue
+        if entry.name.startswith(_REPLACED):
+            with contextlib.suppress(OSError):
+                for old in list(entry.iterdir()):
+                    if not (folder / old.name).exists():
+                        os.rename(old, folder / old.name)
+        shutil.rmtree(entry, ignore_errors=True)
+        removed.append(entry)
+    return removed
 
 
 def _exists_message(dataset_id: str, target: Path) -> str:
@@ -477,6 +564,11 @@ class StoredDataset:
     path: Path
     record: dict
     episodes: list[Episode]
+
+
+def check_dataset_id(dataset_id: str) -> None:
+    """Refuse (:class:`DatasetError`) a malformed id or one of an earlier version."""
+    _check_id(dataset_id)
 
 
 def _check_id(dataset_id: str) -> None:

@@ -1,13 +1,27 @@
 """Backends: how the groups of a sweep's cells are executed.
 
 A backend runs one job (the sweep's :func:`~basis_bench.harness.sweep.run_group`) per group of
-cells, as ``job(cells, spec_dict, paths_dict, events)``, carries the progress events the jobs put
-on ``events`` back to the driver's ``on_event`` as they come, and returns every record the jobs
-return. :func:`run_groups` picks one: this process (``local`` with ``workers=1``), a spawned
-process pool (``local`` with more workers) or Ray (``ray``). The events are opaque tuples here.
+cells, as ``job(cells, spec_dict, paths_dict, events)``, and carries the events the jobs put on
+``events`` back to the driver's ``on_event(kind, cell_id, a, b)`` as they come. :func:`run_groups`
+picks one: this process (``local`` with ``workers=1``), a pool of spawned processes (``local``
+with more workers) or Ray (``ray``). The events are opaque here but for two kinds:
 
-The pool's processes (workers and the queue that carries their progress) end with the process
-that started them, even when it is SIGKILLed, so none of them goes on computing for nobody.
+* ``("record", cell_id, record, None)``, put by the job when a cell ends: the driver writes the
+  record (so every record is written by one process, which sees every write failure);
+* ``("lost", cell_id, reason, None)``, put by the backend for each cell of a group that ended
+  without a record: its worker died (SIGKILLed, out of memory, ...), or its job raised. The
+  reason is one line; the cell is redone by the next run.
+
+An exception raised by ``on_event`` (a record that cannot be written) or a signal stops the
+backend at once: the running groups are dropped (their cells have no record), the workers end.
+
+**The pool** holds ``workers`` processes, each fed one group at a time through its own pipe and
+sending its events back through it, so a worker killed in the middle of a message spoils only
+its own pipe. Its processes end with the driver, even when the driver is SIGKILLed
+(:func:`_end_with_parent`), so none of them goes on computing for nobody; they ignore SIGINT (a
+terminal's Ctrl-C reaches the whole process group: the driver alone decides), and when the
+driver stops early they get SIGTERM, which ends them through their cleanups (temporary files,
+staging folders), then SIGKILL after :data:`STOP_GRACE_S`.
 
 **Ray** (``pip install 'ray>=2.9'``, part of the ``dev`` and ``ray`` extras) runs the same groups
 as Ray tasks and gives the same records. Without an ``address`` (nor ``RAY_ADDRESS``) it starts a
@@ -20,33 +34,48 @@ work. Ray's usage statistics are off unless ``RAY_USAGE_STATS_ENABLED`` says oth
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import multiprocessing
 import os
-import queue as queue_module
 import signal
 import socket
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from multiprocessing.managers import SyncManager
+from multiprocessing.connection import wait as wait_for
 from typing import TYPE_CHECKING, Any
 
-from basis_bench.harness.records import record_path
 from basis_bench.harness.spec import Cell, SweepError
-from basis_bench.io import atomic_write_json
 
 if TYPE_CHECKING:
     from basis_bench.harness.evaluate import Paths
 
-__all__ = ["BACKENDS", "check_backend", "init_worker", "run_groups"]
+__all__ = [
+    "BACKENDS",
+    "STOP_GRACE_S",
+    "SweepAborted",
+    "check_backend",
+    "init_worker",
+    "run_groups",
+]
 
 BACKENDS = ("local", "ray")
 
+STOP_GRACE_S = 3.0
+"""Seconds the pool's workers get to end after SIGTERM, before SIGKILL."""
+
 Job = Callable[[list[dict], dict, dict, Any], list[dict]]
 OnEvent = Callable[..., None]
+
+
+class SweepAborted(SweepError):
+    """A sweep stopped midway (a record that cannot be written, a backend that broke): the
+    command line exits with :attr:`exit_code`, 1. The records written so far stay valid."""
+
+    exit_code = 1
 
 
 def check_backend(backend: str, workers: int, address: str | None) -> str | None:
@@ -80,38 +109,76 @@ def run_groups(
     workers: int,
     address: str | None,
     on_event: OnEvent,
-) -> list[dict]:
-    """Run ``job`` on every group with ``backend`` (checked by :func:`check_backend`); the
-    records of all groups."""
+) -> None:
+    """Run ``job`` on every group with ``backend`` (checked by :func:`check_backend`), every
+    event to ``on_event``: each cell ends with a ``record`` or a ``lost`` event."""
+    tracker = _Tracker(groups, on_event)
     if backend == "ray":
-        return _run_ray(job, groups, spec_dict, paths, workers, address, on_event)
-    if workers == 1:
-        return _run_here(job, groups, spec_dict, paths, on_event)
-    return _run_pool(job, groups, spec_dict, paths, workers, on_event)
+        _run_ray(job, groups, spec_dict, paths, workers, address, tracker)
+    elif workers == 1:
+        _run_here(job, groups, spec_dict, paths, tracker)
+    else:
+        _run_pool(job, groups, spec_dict, paths, workers, tracker)
 
 
 # ---------------------------------------------------------------------- events
-class _ListQueue:
-    """A queue for in-process runs: events go straight to ``on_event``."""
+class _Tracker:
+    """Passes events on and knows, per group, the cells that started and that have a record,
+    so that a group that ends early can say which cells it lost."""
 
-    def __init__(self, on_event: OnEvent):
+    def __init__(self, groups: list[list[Cell]], on_event: OnEvent):
+        self.groups = [[c.cell_id for c in group] for group in groups]
         self.on_event = on_event
+        self.recorded: set[str] = set()
+        self.started: set[str] = set()
+
+    def event(self, kind, cell_id=None, a=None, b=None) -> None:
+        if kind == "record":
+            if cell_id in self.recorded:
+                return
+            self.on_event(kind, cell_id, a, b)  # may raise (the record cannot be written)
+            self.recorded.add(cell_id)
+            return
+        if kind == "start":
+            self.started.add(cell_id)
+        self.on_event(kind, cell_id, a, b)
+
+    def end_group(self, index: int, records=(), why: str | None = None) -> None:
+        """Group ``index`` ended: deliver the records it returned that no event brought, and
+        report its cells without a record as lost (``why``: what happened to it)."""
+        for record in records or ():
+            self.event("record", record["cell_id"], record, None)
+        for cell_id in self.groups[index]:
+            if cell_id in self.recorded:
+                continue
+            if why is None:
+                reason = "its group ended without its record (rerun to redo it)"
+            elif cell_id in self.started:
+                reason = f"{why} while running it; it has no record (rerun to redo it)"
+            else:
+                reason = f"{why} before it started; it has no record (rerun to redo it)"
+            self.recorded.add(cell_id)  # not recorded, but settled
+            self.on_event("lost", cell_id, reason, None)
+
+
+class _ListQueue:
+    """A queue for in-process runs: events go straight to the tracker."""
+
+    def __init__(self, tracker: _Tracker):
+        self.tracker = tracker
 
     def put(self, item) -> None:
-        self.on_event(*item)
+        self.tracker.event(*item)
 
 
-def _drain(events, on_event: OnEvent, timeout: float) -> None:
-    try:
-        item = events.get(timeout=timeout)
-    except queue_module.Empty:
-        return
-    on_event(*item)
-    while True:
-        try:
-            on_event(*events.get_nowait())
-        except queue_module.Empty:
-            return
+class _PipeQueue:
+    """A pool worker's ``events``: each event goes down the worker's own pipe."""
+
+    def __init__(self, connection):
+        self.connection = connection
+
+    def put(self, item) -> None:
+        self.connection.send(("event", item))
 
 
 # ---------------------------------------------------------------------- workers
@@ -144,11 +211,6 @@ def _end_with_parent(parent_pid: int) -> None:
         threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
 
 
-def _init_pool_worker(parent_pid: int) -> None:
-    _end_with_parent(parent_pid)
-    init_worker()
-
-
 def init_worker() -> None:
     """One thread for torch and OpenMP, no window: what every job does first, wherever it runs."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -158,44 +220,180 @@ def init_worker() -> None:
     torch.set_num_threads(1)
 
 
+def _exit_on_sigterm(signum, frame) -> None:
+    raise SystemExit(128 + signum)  # unwinds through the cleanups; exits without a traceback
+
+
+def _pool_worker(parent_pid: int, job: Job, connection) -> None:
+    """A pool process: run the groups the driver sends until it sends ``None`` or goes."""
+    _end_with_parent(parent_pid)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # inherited already; the driver decides
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
+    init_worker()
+    events = _PipeQueue(connection)
+    while True:
+        try:
+            task = connection.recv()
+        except (EOFError, OSError):  # the driver is gone
+            return
+        if task is None:
+            return
+        index, cells, spec_dict, paths_dict = task
+        why = None
+        try:
+            job(cells, spec_dict, paths_dict, events)
+        except Exception as error:  # run_cell records its own; this is the job's frame failing
+            why = f"its group's job failed ({type(error).__name__}: {error})"
+        try:
+            connection.send(("end", (index, why)))
+        except (EOFError, OSError):
+            return
+
+
+@contextlib.contextmanager
+def _children_ignore_sigint():
+    """Start processes with SIGINT ignored (they inherit it): a terminal's Ctrl-C, sent to the
+    whole process group, then reaches the driver alone, even while the children still import.
+    The driver's own handler is back as soon as the processes are started (milliseconds)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _how_it_ended(exitcode: int | None) -> str:
+    if exitcode is None:
+        return "stopped answering"
+    if exitcode < 0:
+        try:
+            return f"was killed by {signal.Signals(-exitcode).name}"
+        except ValueError:
+            return f"was killed by signal {-exitcode}"
+    return f"exited with code {exitcode}"
+
+
+def _stop_processes(processes: list, grace: float = STOP_GRACE_S) -> None:
+    """SIGTERM the live ``processes``, give them ``grace`` seconds together, SIGKILL the rest."""
+    live = [p for p in processes if p.exitcode is None]
+    for process in live:
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            process.terminate()
+    deadline = time.monotonic() + grace
+    for process in live:
+        process.join(max(0.0, deadline - time.monotonic()))
+    for process in live:
+        if process.exitcode is None:
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                process.kill()
+            process.join(1.0)
+
+
 # ---------------------------------------------------------------------- local
-def _run_here(job: Job, groups, spec_dict, paths: Paths, on_event: OnEvent) -> list[dict]:
+def _run_here(job: Job, groups, spec_dict, paths: Paths, tracker: _Tracker) -> None:
     """The groups in order, in this process."""
-    records: list[dict] = []
-    for group in groups:
-        records += job(
-            [c.to_dict() for c in group], spec_dict, paths.to_dict(), _ListQueue(on_event)
+    for index, group in enumerate(groups):
+        records = job([c.to_dict() for c in group], spec_dict, paths.to_dict(), _ListQueue(tracker))
+        tracker.end_group(index, records)
+
+
+class _Worker:
+    def __init__(self, context, job: Job, driver: int):
+        self.connection, child_end = context.Pipe(duplex=True)
+        self.process = context.Process(
+            target=_pool_worker, args=(driver, job, child_end), name="basis-bench-worker"
         )
-    return records
+        with _children_ignore_sigint():
+            self.process.start()
+        child_end.close()
+        self.group: int | None = None
 
 
-def _run_pool(
-    job: Job, groups, spec_dict, paths: Paths, workers: int, on_event: OnEvent
-) -> list[dict]:
+def _run_pool(job: Job, groups, spec_dict, paths: Paths, workers: int, tracker: _Tracker) -> None:
     context = multiprocessing.get_context("spawn")  # fork is unsafe with torch's threads
     driver = os.getpid()
-    # The queue's server and the workers end with this process (see _end_with_parent).
-    manager = SyncManager(ctx=context)
-    manager.start(_end_with_parent, (driver,))
-    events = manager.Queue()
-    records: list[dict] = []
+    paths_dict = paths.to_dict()
+    todo = deque(range(len(groups)))
+    pool: list[_Worker] = []
     try:
-        with ProcessPoolExecutor(
-            workers, mp_context=context, initializer=_init_pool_worker, initargs=(driver,)
-        ) as pool:
-            pending = {
-                pool.submit(job, [c.to_dict() for c in g], spec_dict, paths.to_dict(), events)
-                for g in groups
-            }
-            while pending:
-                finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-                _drain(events, on_event, 0.05)
-                for future in finished:
-                    records += future.result()
-            _drain(events, on_event, 0.05)
+        while todo or any(w.group is not None for w in pool):
+            for worker in [w for w in pool if w.group is None]:
+                if worker.process.exitcode is not None:  # died while idle: replaced below
+                    _retire(worker, pool)
+                elif todo and not _give(worker, todo.popleft(), groups, spec_dict, paths_dict):
+                    todo.appendleft(worker.group)
+                    worker.group = None
+                    _retire(worker, pool)
+            while todo and len(pool) < workers:
+                worker = _Worker(context, job, driver)
+                pool.append(worker)
+                if not _give(worker, todo.popleft(), groups, spec_dict, paths_dict):
+                    raise SweepAborted(
+                        f"a worker process (pid {worker.process.pid}) "
+                        f"{_how_it_ended(worker.process.exitcode)} as it started"
+                    )
+            busy = [w for w in pool if w.group is not None]
+            ready = wait_for(
+                [w.connection for w in busy] + [w.process.sentinel for w in busy], timeout=0.5
+            )
+            for worker in busy:
+                if worker.connection not in ready and worker.process.sentinel not in ready:
+                    continue
+                if _read(worker, tracker):
+                    continue
+                # Its pipe ended: the worker is gone, with or without a group.
+                worker.process.join(1.0)
+                _retire(worker, pool)
+                if worker.group is not None:
+                    index, worker.group = worker.group, None
+                    how = _how_it_ended(worker.process.exitcode)
+                    tracker.end_group(index, why=f"its worker (pid {worker.process.pid}) {how}")
+        for worker in pool:
+            with contextlib.suppress(OSError):
+                worker.connection.send(None)
+        for worker in pool:
+            worker.process.join(STOP_GRACE_S)
     finally:
-        manager.shutdown()
-    return records
+        _stop_processes([w.process for w in pool])
+        for worker in pool:
+            worker.connection.close()
+
+
+def _retire(worker: _Worker, pool: list[_Worker]) -> None:
+    """Take a dead (or broken) worker out of the pool, making sure it has ended."""
+    pool.remove(worker)
+    _stop_processes([worker.process], grace=0.0)
+    worker.connection.close()
+
+
+def _give(worker: _Worker, index: int, groups, spec_dict: dict, paths_dict: dict) -> bool:
+    """Send group ``index`` to ``worker``; False when its pipe is broken (it died)."""
+    worker.group = index
+    cells = [c.to_dict() for c in groups[index]]
+    try:
+        worker.connection.send((index, cells, spec_dict, paths_dict))
+    except OSError:
+        return False
+    return True
+
+
+def _read(worker: _Worker, tracker: _Tracker) -> bool:
+    """Handle what ``worker`` sent; False when its pipe has ended (the process is gone)."""
+    try:
+        while worker.connection.poll():
+            kind, payload = worker.connection.recv()
+            if kind == "event":
+                tracker.event(*payload)
+            else:  # "end": its group is done
+                index, why = payload
+                worker.group = None
+                tracker.end_group(index, why=why)
+    except (EOFError, OSError):
+        return False
+    return worker.process.exitcode is None
 
 
 # ---------------------------------------------------------------------- ray
@@ -243,20 +441,20 @@ def _connect_ray(address: str | None, workers: int) -> bool:
     return True
 
 
-def _drain_ray(events, on_event: OnEvent) -> None:
-    """Show the events waiting in a Ray queue (one batch: ``get(timeout=0)`` would miss them)."""
+def _drain_ray(events, tracker: _Tracker) -> None:
+    """Pass on the events waiting in a Ray queue (one batch: ``get(timeout=0)`` would miss them)."""
     waiting = events.qsize()
     if waiting:
         for item in events.get_nowait_batch(waiting):
-            on_event(*item)
+            tracker.event(*item)
 
 
 def _run_ray(
-    job: Job, groups, spec_dict, paths: Paths, workers: int, address, on_event: OnEvent
-) -> list[dict]:
-    """The same jobs as the pool, as Ray tasks. Progress comes back through a Ray queue; the
-    driver also writes every record it gets back (workers on other nodes may not see the
-    sweep's folder). Pending tasks are cancelled if the driver stops early."""
+    job: Job, groups, spec_dict, paths: Paths, workers: int, address, tracker: _Tracker
+) -> None:
+    """The same jobs as the pool, as Ray tasks. Events come back through a Ray queue, and each
+    task returns its records too (delivered if no event brought them). Pending tasks are
+    cancelled if the driver stops early."""
     import ray
     from ray.util.queue import Queue
 
@@ -266,21 +464,24 @@ def _run_ray(
     try:
         events = Queue(actor_options={"num_cpus": 0})
         remote = ray.remote(num_cpus=1)(job)
-        pending = [
-            remote.remote([c.to_dict() for c in g], spec_dict, paths.to_dict(), events)
-            for g in groups
-        ]
-        records: list[dict] = []
+        index_of = {}
+        for index, group in enumerate(groups):
+            ref = remote.remote([c.to_dict() for c in group], spec_dict, paths.to_dict(), events)
+            index_of[ref] = index
+            pending.append(ref)
         while pending:
             ready, pending = ray.wait(pending, num_returns=1, timeout=0.2)
-            _drain_ray(events, on_event)
+            _drain_ray(events, tracker)
             for ref in ready:
-                for record in ray.get(ref):
-                    cell = Cell.from_dict(record["cell"])
-                    atomic_write_json(record_path(paths.sweep_dir, cell), record)
-                    records.append(record)
-        _drain_ray(events, on_event)
-        return records
+                try:
+                    records = ray.get(ref)
+                except Exception as error:  # a crashed worker, a task that raised
+                    first = str(error).strip().splitlines()[0] if str(error).strip() else ""
+                    why = f"its Ray task failed ({type(error).__name__}: {first})"
+                    tracker.end_group(index_of[ref], why=why)
+                else:
+                    tracker.end_group(index_of[ref], records)
+        _drain_ray(events, tracker)
     finally:
         if started:
             ray.shutdown()

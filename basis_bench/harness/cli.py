@@ -8,8 +8,8 @@
     basis-bench validate results/
 
 Wire them in with ``add_harness_commands(commands)`` on the main parser's subparsers; each sets
-``run(args, console) -> int``. Exit codes: 0 done; 1 cells failed / problems found; 2 bad input
-(nothing ran).
+``run(args, console) -> int``. Exit codes: 0 done; 1 cells failed / problems found / a write
+failed; 2 bad input (nothing ran); 130 interrupted (SIGINT or SIGTERM).
 """
 
 from __future__ import annotations
@@ -245,14 +245,18 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
         )
     except (SweepError, AgentError) as error:
         console.print(f"[red]error:[/red] {escape(str(error))}")
-        return 2
+        return getattr(error, "exit_code", 2)  # 1: stopped midway (a write failed)
+    except KeyboardInterrupt as stop:  # SIGINT or SIGTERM (see harness.sweep)
+        console.print(f"[yellow]interrupted:[/yellow] {escape(str(stop) or 'stopped')}")
+        return 130
     wall = time.perf_counter() - start
     console.print(
         f"done: {result.ran} cells run, {result.skipped} already done, "
         f"{len(result.failed)} failed; wall time {wall:.1f} s"
     )
     for cell_id in result.failed:
-        console.print(f"[red]failed:[/red] {escape(cell_id)} (see its record's error)")
+        reason = result.reasons.get(cell_id, "see its record's error")
+        console.print(f"[red]failed:[/red] {escape(cell_id)}: {escape(reason)}")
     if show:
         from basis_bench.harness.leaderboard import write_leaderboard
 

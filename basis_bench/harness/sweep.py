@@ -13,23 +13,49 @@
 4. **runs** them, grouped by (agent, env, task, seed) so one pre-training serves every
    demonstration count of the group (cached by :func:`~basis_bench.agents.pretrain_or_load`):
    here (``workers=1``), in a spawned process pool, or on Ray (``backend="ray"``; see
-   :mod:`basis_bench.harness.backends`). Each cell's record is written atomically as soon as it
-   ends; a failing cell writes a ``failed`` record with its traceback and the sweep goes on.
+   :mod:`basis_bench.harness.backends`). Each cell's record is written atomically, by this
+   process, as soon as it ends; a failing cell writes a ``failed`` record with its traceback and
+   the sweep goes on.
 
 Killed at any point, a rerun of the same command redoes exactly the cells without a valid record.
+
+**One run per sweep folder.** The run holds an ``fcntl.flock`` on ``<sweep>/.lock`` from before
+the manifest check to its end (the lock dies with the process, so a crashed run leaves none); a
+second run into the folder meanwhile is refused at once (:class:`SweepLockedError`, naming the
+holder's pid).
+
+**Failures that stop the sweep.** A record, the manifest, a dataset or a reference that cannot
+be written (a full disk, a read-only or missing folder) stops the sweep at once with
+:class:`SweepWriteError` (exit 1), naming the path and the cause; so does a cell that failed on a
+full disk (its record says ``[Errno 28]``): every later cell would fail the same way. SIGINT
+(Ctrl-C) or SIGTERM stops it within seconds (:class:`SweepInterrupted`, exit 130): the running
+cells are dropped, the message says what finished and the command that resumes. A pool worker
+that dies (SIGKILL, out of memory) loses the cells it held: they count as failed, with a line
+that says so, and have no record, so the next run redoes them.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import os
+import re
+import shlex
+import signal
+import socket
+import sys
+import threading
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from pathlib import Path
 
 from rich.console import Console
+from rich.markup import escape
 
 from basis_bench.harness.agents import resolve_agent
-from basis_bench.harness.backends import check_backend, init_worker, run_groups
+from basis_bench.harness.backends import SweepAborted, check_backend, init_worker, run_groups
 from basis_bench.harness.evaluate import Paths, run_cell
 from basis_bench.harness.records import (
     CELLS_DIR,
@@ -41,10 +67,43 @@ from basis_bench.harness.records import (
     settings_sha256,
 )
 from basis_bench.harness.spec import Cell, SweepError, SweepSpec
-from basis_bench.io import atomic_write_json
+from basis_bench.io import atomic_write_json, describe_os_error
 from basis_bench.progress import progress_bar
 
-__all__ = ["SweepResult", "plan_sweep", "prepare", "run_sweep", "sweep_name"]
+__all__ = [
+    "LOCK_FILE",
+    "SweepAborted",
+    "SweepInterrupted",
+    "SweepLockedError",
+    "SweepResult",
+    "SweepWriteError",
+    "check_sweep",
+    "plan_sweep",
+    "prepare",
+    "run_sweep",
+    "sweep_name",
+]
+
+LOCK_FILE = ".lock"
+"""The file in a sweep folder that the running sweep holds an ``flock`` on."""
+
+# Errors of a file system that every later write would meet too: they stop the sweep.
+_STOPPING_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS)
+
+
+class SweepWriteError(SweepAborted):
+    """A record, the manifest, a dataset or a reference cannot be written (exit code 1)."""
+
+
+class SweepLockedError(SweepError):
+    """Another run holds the sweep folder (exit code 2: nothing ran)."""
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """The sweep was stopped by SIGINT or SIGTERM; the message says what finished and how to
+    resume. A ``KeyboardInterrupt``, so that ``except Exception`` does not swallow it."""
+
+    exit_code = 130
 
 
 @dataclass
@@ -56,6 +115,8 @@ class SweepResult:
     failed: list[str] = field(default_factory=list)
     redone: list[str] = field(default_factory=list)
     wall_s: float = 0.0
+    reasons: dict[str, str] = field(default_factory=dict)
+    """One line per failed cell: its error, or why it has no record."""
 
 
 def sweep_name(spec: SweepSpec, default_profile_spec: SweepSpec | None = None) -> str:
@@ -83,14 +144,19 @@ def check_experts(envs) -> None:
             raise SweepError(f"{env_id} has no expert to demonstrate: {error}") from error
 
 
+def check_sweep(spec: SweepSpec) -> None:
+    """The checks made before anything is written: the spec, its agents, its envs' experts."""
+    spec.check()
+    for agent in spec.agents:
+        resolve_agent(agent)
+    check_experts(spec.envs)
+
+
 def plan_sweep(spec: SweepSpec, sweep_dir: Path, *, check: bool = True) -> tuple[list, list]:
     """Check the spec and sort its cells into ``(to_do, done)``; ``to_do`` holds
     ``(cell, reason)`` with reason ``missing``, ``corrupted``, ``stale`` or ``failed``."""
     if check:
-        spec.check()
-        for agent in spec.agents:
-            resolve_agent(agent)
-        check_experts(spec.envs)
+        check_sweep(spec)
     manifest_path = sweep_dir / "manifest.json"
     if manifest_path.exists():
         try:
@@ -137,13 +203,30 @@ def prepare(spec: SweepSpec, paths: Paths, cells, console: Console | None = None
         for (env_id, task, seed), n in sorted(largest.items()):
             if status is not None:
                 status.update(f"demonstrations and references: {env_id} {task} seed {seed}")
-            ensure_dataset(env_id, task, seed, n, paths.datasets)
-            ensure_reference(
-                paths.sweep_dir, env_id, task, seed, spec.eval_episodes, spec.heldout_episodes
-            )
+            what = f"the demonstrations of {env_id} {task} seed {seed}"
+            with _write_errors(what, paths.datasets):
+                ensure_dataset(env_id, task, seed, n, paths.datasets)
+            what = f"the reference of {env_id} {task} seed {seed}"
+            with _write_errors(what, paths.sweep_dir / "references"):
+                ensure_reference(
+                    paths.sweep_dir, env_id, task, seed, spec.eval_episodes, spec.heldout_episodes
+                )
     finally:
         if status is not None:
             status.stop()
+
+
+@contextlib.contextmanager
+def _write_errors(what: str, where: Path):
+    """Turn an ``OSError`` into a :class:`SweepWriteError` naming ``what``, the path and the
+    cause."""
+    try:
+        yield
+    except OSError as error:
+        path = error.filename or where
+        raise SweepWriteError(
+            f"cannot write {what} ({path}): {describe_os_error(error)}"
+        ) from error
 
 
 def _clean_tmp(sweep_dir: Path) -> None:
@@ -152,7 +235,8 @@ def _clean_tmp(sweep_dir: Path) -> None:
 
 
 def run_group(cells: list[dict], spec_dict: dict, paths_dict: dict, events=None) -> list[dict]:
-    """Run cells of one group in order, writing each record as it ends (a worker's job)."""
+    """Run cells of one group in order, sending each record to the driver as it ends (a
+    worker's job); returns the records too."""
     init_worker()
     spec = SweepSpec.from_dict(spec_dict)
     paths = Paths(paths_dict["sweep_dir"], paths_dict["root"])
@@ -163,7 +247,7 @@ def run_group(cells: list[dict], spec_dict: dict, paths_dict: dict, events=None)
             return
         try:
             events.put(item)
-        except Exception:  # the progress display is gone; the records still matter
+        except (OSError, EOFError):  # the driver is gone (this process ends with it)
             pass
 
     for data in cells:
@@ -174,12 +258,8 @@ def run_group(cells: list[dict], spec_dict: dict, paths_dict: dict, events=None)
 
         emit("start", cell.cell_id, None, None)
         record = run_cell(cell, spec, paths, report=report)
-        try:
-            atomic_write_json(record_path(paths.sweep_dir, cell), record)
-        except OSError:  # a worker without the sweep's folder (a remote Ray node)
-            pass
         records.append(record)
-        emit("done", cell.cell_id, record["status"], record["timing"].get("wall_s"))
+        emit("record", cell.cell_id, record, None)  # the driver writes it
     return records
 
 
@@ -207,6 +287,8 @@ class _Display:
         return self.progress.__exit__(*exc)
 
     def event(self, kind: str, cell_id: str, a=None, b=None) -> None:
+        """``start`` and ``stage`` events of the jobs; ``done`` (``a``: the status, ``b``: the
+        seconds or a reason) from the driver."""
         if kind == "start":
             self.running[cell_id] = self.progress.add_task(f"  {cell_id}", total=1.0)
         elif kind == "stage" and cell_id in self.running:
@@ -222,8 +304,15 @@ class _Display:
                 self.progress.remove_task(task)
             self.progress.advance(self.sweep)
             mark = "[green]ok[/green]" if a == "ok" else "[red]failed[/red]"
-            seconds = f" in {b:.1f} s" if isinstance(b, int | float) else ""
-            self.console.print(f"{mark} {cell_id}{seconds}")
+            if isinstance(b, int | float):
+                self.console.print(f"{mark} {escape(cell_id)} in {b:.1f} s")
+            else:
+                self.console.print(f"{mark} {escape(cell_id)}: {escape(str(b))}")
+
+    def forget(self, cell_id: str) -> None:
+        task = self.running.pop(cell_id, None)
+        if task is not None:
+            self.progress.remove_task(task)
 
 
 def run_sweep(
@@ -238,43 +327,250 @@ def run_sweep(
     progress: bool = True,
 ) -> SweepResult:
     """Run the cells of ``spec`` that lack a valid record under ``sweep_dir`` (see the module
-    docstring). Raises :class:`SweepError` (or an ``AgentError``) before any work."""
+    docstring).
+
+    Raises:
+        SweepError: (or an ``AgentError``) bad input, before anything is written;
+        SweepLockedError: another run holds ``sweep_dir``;
+        SweepWriteError: something could not be written (the sweep stopped there);
+        SweepAborted: the backend broke;
+        SweepInterrupted: SIGINT or SIGTERM.
+    """
     console = console or Console()
     start = time.perf_counter()
     address = check_backend(backend, workers, address)
     sweep_dir = Path(sweep_dir)
     paths = Paths(sweep_dir, root)
-    to_do, done = plan_sweep(spec, sweep_dir)
-    atomic_write_json(sweep_dir / "manifest.json", _manifest(spec))
+    check_sweep(spec)
+    run = _Run(spec, sweep_dir, console)
+    try:
+        with _interrupt_on_signals(), _sweep_lock(sweep_dir, console):
+            _run(run, spec, paths, backend, workers, address, progress)
+    except KeyboardInterrupt as interrupt:
+        raise SweepInterrupted(run.interrupted(interrupt)) from None
+    run.result.wall_s = time.perf_counter() - start
+    return run.result
+
+
+def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, progress) -> None:
+    console, sweep_dir = run.console, paths.sweep_dir
+    to_do, done = plan_sweep(spec, sweep_dir, check=False)
+    manifest = sweep_dir / "manifest.json"
+    with _write_errors("the sweep's manifest", manifest):
+        atomic_write_json(manifest, _manifest(spec))
     _clean_tmp(sweep_dir)
-    result = SweepResult(sweep_dir, total=len(done) + len(to_do), skipped=len(done))
+    result = run.result = SweepResult(sweep_dir, total=len(done) + len(to_do), skipped=len(done))
     result.redone = [c.cell_id for c, reason in to_do if reason != "missing"]
     if done:
         console.print(f"{len(done)} of {result.total} cells already have valid records")
     for cell, reason in to_do:
         if reason != "missing":
-            console.print(f"[yellow]redo[/yellow] {cell.cell_id} ({reason} record)")
+            console.print(f"[yellow]redo[/yellow] {escape(cell.cell_id)} ({reason} record)")
     if not to_do:
-        result.wall_s = time.perf_counter() - start
-        return result
+        return
     cells = [c for c, _ in to_do]
     prepare(spec, paths, cells, console if progress else None)
-    groups = _groups(cells)
-    spec_dict = spec.to_dict()
     with _Display(console, result.total, len(done), progress) as display:
-        records = run_groups(
-            backend,
-            run_group,
-            groups,
-            spec_dict,
-            paths,
-            workers=workers,
-            address=address,
-            on_event=display.event,
+        run.display = display
+        try:
+            run_groups(
+                backend,
+                run_group,
+                _groups(cells),
+                spec.to_dict(),
+                paths,
+                workers=workers,
+                address=address,
+                on_event=run.event,
+            )
+        finally:
+            run.display = None
+
+
+class _Run:
+    """The driver's side of a running sweep: writes each record it is sent, counts, and says
+    what happened when the sweep stops early."""
+
+    def __init__(self, spec: SweepSpec, sweep_dir: Path, console: Console):
+        self.sweep_dir = sweep_dir
+        self.console = console
+        self.result = SweepResult(sweep_dir, total=len(spec.cells()), skipped=0)
+        self.display: _Display | None = None
+        self.written: list[str] = []
+        self.running: set[str] = set()
+
+    def event(self, kind: str, cell_id: str, a=None, b=None) -> None:
+        if kind == "record":
+            self._record(cell_id, a)
+        elif kind == "lost":
+            self.running.discard(cell_id)
+            self._failed(cell_id, str(a))
+            if self.display is not None:
+                self.display.forget(cell_id)
+                self.display.event("done", cell_id, "failed", a)
+        else:
+            if kind == "start":
+                self.running.add(cell_id)
+            if self.display is not None:
+                self.display.event(kind, cell_id, a, b)
+
+    def _record(self, cell_id: str, record: dict) -> None:
+        path = record_path(self.sweep_dir, Cell.from_dict(record["cell"]))
+        try:
+            atomic_write_json(path, record)
+        except OSError as error:
+            self.running.discard(cell_id)
+            raise SweepWriteError(
+                f"cannot write the record of {cell_id} ({path}): {describe_os_error(error)}; "
+                f"{self._stopped()}"
+            ) from error
+        self.running.discard(cell_id)
+        self.written.append(cell_id)
+        ok = record["status"] == "ok"
+        if not ok:
+            self._failed(cell_id, _error_line(record))
+        else:
+            self.result.ran += 1
+        if self.display is not None:
+            seconds = record.get("timing", {}).get("wall_s")
+            self.display.event("done", cell_id, record["status"], seconds)
+        code = _stopping_errno(record)
+        if code is not None:
+            raise SweepWriteError(
+                f"{cell_id} failed on {describe_os_error(OSError(code, ''))}: "
+                f"{_error_line(record)}; {self._stopped()}"
+            )
+
+    def _failed(self, cell_id: str, reason: str) -> None:
+        self.result.ran += 1
+        self.result.failed.append(cell_id)
+        self.result.reasons[cell_id] = reason
+
+    def _finished(self) -> str:
+        have = self.result.skipped + len(self.written)
+        return (
+            f"{have} of {self.result.total} cells have records "
+            f"({len(self.written)} written by this run)"
         )
-    for record in records:
-        result.ran += 1
-        if record["status"] != "ok":
-            result.failed.append(record["cell_id"])
-    result.wall_s = time.perf_counter() - start
-    return result
+
+    def _stopped(self) -> str:
+        return f"the sweep stopped: {self._finished()}; fix that, then {_resume(self.sweep_dir)}"
+
+    def interrupted(self, interrupt: KeyboardInterrupt) -> str:
+        name = interrupt.args[0] if isinstance(interrupt, _Signalled) else "SIGINT"
+        dropped = sorted(self.running)
+        running = ""
+        if dropped:
+            running = f"; {len(dropped)} running cell(s) dropped: {', '.join(dropped)}"
+        return f"stopped by {name}: {self._finished()}{running}; {_resume(self.sweep_dir)}"
+
+
+def _resume(sweep_dir: Path) -> str:
+    command = resume_command(sweep_dir)
+    if command is None:
+        return f"rerun the same sweep into {sweep_dir} to resume"
+    return f"resume with: {command}"
+
+
+def _error_line(record: dict) -> str:
+    error = record.get("error") or {}
+    message = str(error.get("message", "")).strip().splitlines()
+    text = f"{error.get('type', 'error')}: {message[0] if message else ''}".strip()
+    if len(text) > 300:
+        text = text[:297] + "..."
+    stage = error.get("stage")
+    return f"{text} (in {stage}; its record has the traceback)" if stage else text
+
+
+def _stopping_errno(record: dict) -> int | None:
+    """The errno of a failed cell's error when it is a full or read-only disk, else None."""
+    if record.get("status") == "ok":
+        return None
+    message = str((record.get("error") or {}).get("message", ""))
+    found = re.search(r"\[Errno (\d+)\]", message)
+    code = int(found.group(1)) if found else None
+    return code if code in _STOPPING_ERRNOS else None
+
+
+def resume_command(sweep_dir: Path) -> str | None:
+    """The command that resumes the sweep: this process's ``basis-bench run`` command line
+    (after a ``cd`` to the folder it ran in, when ``sweep_dir`` is relative), or None when this
+    process is not one."""
+    argv = sys.argv[1:]
+    if argv[:1] != ["run"]:
+        return None
+    command = shlex.join(["basis-bench", *argv])
+    if not Path(sweep_dir).is_absolute():
+        command = f"cd {shlex.quote(os.getcwd())} && {command}"
+    return command
+
+
+# ---------------------------------------------------------------------- signals and the lock
+class _Signalled(KeyboardInterrupt):
+    """Raised by the sweep's SIGINT and SIGTERM handler; ``args[0]`` is the signal's name."""
+
+
+@contextlib.contextmanager
+def _interrupt_on_signals():
+    """SIGINT and SIGTERM raise :class:`_Signalled` in the main thread for the duration (a
+    signal that is ignored stays ignored); a second signal while the sweep stops is ignored,
+    so that the cleanup finishes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    fired: list[int] = []
+
+    def handler(signum, frame):
+        if fired:
+            return
+        fired.append(signum)
+        raise _Signalled(signal.Signals(signum).name)
+
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(sig) is not signal.SIG_IGN:
+            previous[sig] = signal.signal(sig, handler)
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+@contextlib.contextmanager
+def _sweep_lock(sweep_dir: Path, console: Console):
+    """Hold an exclusive ``flock`` on ``<sweep_dir>/.lock`` (which says who holds it), or raise
+    :class:`SweepLockedError` at once."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    path = sweep_dir / LOCK_FILE
+    with _write_errors("the sweep's lock file", path):
+        sweep_dir.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "unknown"
+            raise SweepLockedError(
+                f"{sweep_dir} is in use by another sweep that is running now (pid {holder}); "
+                "wait for it to end, or give another --name or --results"
+            ) from None
+        except OSError as error:  # a file system without locks
+            console.print(
+                f"[yellow]note:[/yellow] cannot lock {escape(str(path))} "
+                f"({escape(describe_os_error(error))}): a second run into this folder would not "
+                "be refused"
+            )
+        else:
+            since = datetime.now(UTC).isoformat(timespec="seconds")
+            holder = f"{os.getpid()} on {socket.gethostname()} since {since}\n"
+            with contextlib.suppress(OSError):  # the lock holds without its text
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, holder.encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock

@@ -1,0 +1,146 @@
+"""SIGINT (Ctrl-C) or SIGTERM to a sweep's driver stops it within seconds: the running cells are
+dropped (no partial record, no temporary file), it says what finished and the command that
+resumes, exits 130 without a traceback, and that command completes the sweep."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from test_harness import FRUIT, REPO, SLOW_AGENT
+
+from basis_bench.harness.records import read_record
+from basis_bench.harness.validate import validate_folder
+
+pytestmark = pytest.mark.skipif(os.name != "posix", reason="POSIX signals and process groups")
+
+
+def _argv(agent: Path, results: Path, workers: int) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "basis_bench.cli",
+        "run",
+        "--agent",
+        f"{agent}:SlowAgent",
+        "--envs",
+        FRUIT,
+        "--seeds",
+        "2",
+        "--demos",
+        "10,20,30,40",
+        "--eval-episodes",
+        "1",
+        "--heldout-episodes",
+        "1",
+        "--no-epic",
+        "--irl-steps",
+        "3",
+        "--results",
+        str(results),
+        "--name",
+        "stop",
+        "--workers",
+        str(workers),
+        "--quiet",
+    ]
+
+
+def _records(sweep: Path) -> list[Path]:
+    return sorted(sweep.rglob("cells/*/*.json"))
+
+
+def _start_then_signal(argv, sweep: Path, send) -> tuple[subprocess.Popen, str, str, float]:
+    """Start the sweep in its own process group, ``send`` (``(pid) -> None``) once it wrote its
+    first record, and return the process, its output and the seconds it took to end."""
+    env = dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="10000")
+    driver = subprocess.Popen(
+        argv,
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline and not _records(sweep) and driver.poll() is None:
+            time.sleep(0.05)
+        assert _records(sweep), driver.communicate()[1][-2000:] if driver.poll() else "no record"
+        start = time.perf_counter()
+        send(driver.pid)
+        out, err = driver.communicate(timeout=30)
+        return driver, out, err, time.perf_counter() - start
+    finally:
+        if driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+            driver.wait()
+
+
+def _check_stopped(driver, out: str, err: str, seconds: float, signame: str, argv) -> str:
+    assert driver.returncode == 130, out + err
+    assert seconds < 10, f"took {seconds:.1f} s to stop"
+    assert "Traceback" not in out + err, out + err
+    lines = [line for line in out.splitlines() if line.startswith("interrupted:")]
+    assert len(lines) == 1, out
+    line = lines[0]
+    assert f"stopped by {signame}" in line and "cells have records" in line, line
+    command = "basis-bench " + " ".join(argv[3:])
+    assert line.endswith(f"resume with: {command}"), line
+    return line
+
+
+def test_sigint_to_a_pool_sweep_stops_it_and_the_command_resumes_it(tmp_path):
+    """Ctrl-C in a terminal: SIGINT to the whole process group (the driver and its workers)."""
+    agent = tmp_path / "slow_agent.py"
+    agent.write_text(SLOW_AGENT)
+    results = tmp_path / "results"
+    sweep = results / "stop"
+    argv = _argv(agent, results, workers=2)
+    driver, out, err, seconds = _start_then_signal(
+        argv, sweep, lambda pid: os.killpg(pid, signal.SIGINT)
+    )
+    line = _check_stopped(driver, out, err, seconds, "SIGINT", argv)
+    kept = _records(sweep)
+    assert 1 <= len(kept) < 8
+    assert f"{len(kept)} of 8 cells have records" in line
+    assert "running cell(s) dropped" in line  # two workers, a group each
+    assert not list(sweep.rglob("*.tmp")) and not list((results / "cache").glob(".*"))
+    for path in kept:
+        assert read_record(path)["status"] == "ok"
+    # What finished was said, cell by cell, before the stop.
+    assert sum(line.startswith("ok ") for line in out.splitlines()) == len(kept), out
+    rerun = subprocess.run(
+        argv,
+        cwd=REPO,
+        env=dict(os.environ, PYTHONPATH=str(REPO)),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert rerun.returncode == 0, rerun.stdout + rerun.stderr
+    assert f"{len(kept)} of 8 cells already have valid records" in rerun.stdout
+    assert validate_folder(sweep)[sweep] == ([], 8)
+
+
+def test_sigterm_to_an_in_process_sweep_stops_it(tmp_path):
+    """SIGTERM to the driver alone (``kill PID``), the cells running in the driver itself."""
+    agent = tmp_path / "slow_agent.py"
+    agent.write_text(SLOW_AGENT)
+    results = tmp_path / "results"
+    sweep = results / "stop"
+    argv = _argv(agent, results, workers=1)
+    driver, out, err, seconds = _start_then_signal(
+        argv, sweep, lambda pid: os.kill(pid, signal.SIGTERM)
+    )
+    line = _check_stopped(driver, out, err, seconds, "SIGTERM", argv)
+    kept = _records(sweep)
+    assert f"{len(kept)} of 8 cells have records" in line and len(kept) < 8
+    assert not list(sweep.rglob("*.tmp"))
+    assert all(read_record(p)["status"] == "ok" for p in kept)
