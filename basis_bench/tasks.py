@@ -27,17 +27,28 @@ true reward).
 A task fixes a value for every parameter and a weight for every term, and the true reward is
 exactly ``reward = weights . reward_features``. Suites are explicit values in code, never drawn at
 random, so a task name means the same reward on every machine.
+
+**What a task may hold.** A weight is a real number (an ``int``, ``float`` or numpy number; not
+a ``bool`` or a string such as ``"1"``) with ``|weight| <= MAX_WEIGHT`` (1e6): the features are
+in ``[0, 1]``, so every reward stays finite (no ``1e308 * 1`` overflowing to ``inf``). A
+parameter is a real number in its :class:`Param` range. Anything else raises ``ValueError``
+naming the field and what is valid.
 """
 
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Param", "Task", "TaskSpace", "TaskSpec"]
+__all__ = ["MAX_WEIGHT", "Param", "Task", "TaskSpace", "TaskSpec"]
+
+MAX_WEIGHT = 1e6
+"""The largest ``|weight|`` a task may give a reward term. Features lie in ``[0, 1]``, so a
+reward is at most ``len(terms) * MAX_WEIGHT`` in size: finite, and far from float overflow."""
 
 
 @dataclass(frozen=True)
@@ -162,8 +173,10 @@ class TaskSpace:
 
         Raises:
             ValueError: for an unknown name, a missing or unknown parameter or term, a weight
-                vector of the wrong length, a value that is not finite or out of range. The
-                message names the offending field and what would be valid.
+                vector of the wrong length, a value that is not a real number (a ``bool`` or a
+                string included), not finite or out of range (a weight outside
+                ``[-MAX_WEIGHT, MAX_WEIGHT]``). The message names the offending field and what
+                would be valid.
         """
         if isinstance(spec, str):
             tasks = self.tasks
@@ -216,11 +229,15 @@ class TaskSpace:
                     f"give one weight per term: {terms}"
                 )
             values = [weights[t] for t in self.terms]
-        elif isinstance(weights, Sequence | np.ndarray) and not isinstance(weights, str):
-            values = list(np.asarray(weights, dtype=object).reshape(-1)) if np.ndim(weights) else []
-            if np.ndim(weights) != 1 or len(values) != len(self.terms):
+        elif isinstance(weights, Sequence | np.ndarray) and not isinstance(weights, str | bytes):
+            try:
+                ndim, shape = np.ndim(weights), np.shape(weights)
+            except ValueError:  # ragged nesting
+                ndim, shape = -1, "ragged"
+            values = list(np.asarray(weights, dtype=object).reshape(-1)) if ndim > 0 else []
+            if ndim != 1 or len(values) != len(self.terms):
                 raise ValueError(
-                    f"weight vector of shape {np.shape(weights)} for {self.env_id}; expected "
+                    f"weight vector of shape {shape} for {self.env_id}; expected "
                     f"shape ({len(self.terms)},), one weight per reward term: {terms}"
                 )
         else:
@@ -228,7 +245,16 @@ class TaskSpace:
                 f"weights for {self.env_id} must be a mapping or a sequence, "
                 f"not {type(weights).__name__}; reward terms: {terms}"
             )
-        return {t: _finite(v, f"weight {t!r}", self.env_id) for t, v in zip(self.terms, values)}
+        checked = {}
+        for t, v in zip(self.terms, values):
+            weight = _finite(v, f"weight {t!r}", self.env_id)
+            if abs(weight) > MAX_WEIGHT:
+                raise ValueError(
+                    f"weight {t!r} = {weight:g} for {self.env_id} is out of range; valid: a "
+                    f"number in [-{MAX_WEIGHT:g}, {MAX_WEIGHT:g}]"
+                )
+            checked[t] = weight
+        return checked
 
     def _check_params(self, params) -> dict[str, float]:
         if not isinstance(params, Mapping):
@@ -291,11 +317,28 @@ def _key(task: Task) -> tuple:
     return tuple(task.weights.items()), tuple(task.params.items())
 
 
+def _is_real(value) -> bool:
+    """A real number: an int, float, numpy integer or float, or a 0-d array of one; not a bool,
+    not a string (``"1"`` is refused, not parsed)."""
+    if isinstance(value, bool | np.bool_ | str | bytes):
+        return False
+    if isinstance(value, numbers.Real):
+        return True
+    try:
+        return np.ndim(value) == 0 and np.asarray(value).dtype.kind in "iuf"
+    except (TypeError, ValueError):
+        return False
+
+
 def _finite(value, what: str, env_id: str) -> float:
+    if not _is_real(value):
+        raise ValueError(
+            f"{what} for {env_id} must be a number, got {value!r} ({type(value).__name__})"
+        )
     try:
         number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what} for {env_id} must be a number, got {value!r}") from None
+    except OverflowError:  # an int beyond float range
+        number = math.inf if value > 0 else -math.inf
     if not math.isfinite(number):
         raise ValueError(f"{what} for {env_id} is {number}; it must be a finite number")
     return number

@@ -1,13 +1,17 @@
 """Bad command-line input: each case is refused with one line that names the field and what is
 valid (exit 2, no traceback), before any work (for ``demos make``: before any collection, the
-existence of the dataset included)."""
+existence of the dataset included). Bad input to the envs themselves (tasks, constructor
+arguments, reset options, steps out of order): a one-line ``ValueError``, last section."""
 
 from __future__ import annotations
 
+import gymnasium as gym
+import numpy as np
 import pytest
 
 from basis_bench.cli import main
 from basis_bench.demos import default_dataset_id
+from basis_bench.envs.fruit_vector import FruitVectorEnv
 from basis_bench.experts import expert_description
 
 FRUIT = "BasisFruit-v1"
@@ -120,3 +124,152 @@ def test_run_refuses_bad_input_before_any_work(argv, words, tmp_path, capsys):
     for word in words:
         assert word in out, (word, out)
     assert not results.exists()
+
+
+# ====================================================================== the envs
+# Bad input to an env (its task, its constructor, reset, step) is refused with a one-line
+# ValueError that names the field and what is valid.
+HIGHWAY, ROUNDABOUT = "BasisHighway-v0", "BasisRoundabout-v0"
+DRIVING_PARAMS = {"target_speed": 28, "target_gap": 10, "preferred_lane": 0}
+
+
+def _make(env_id, **kwargs):
+    return lambda: gym.make(env_id, **kwargs)
+
+
+def _reset(env_id, options, **kwargs):
+    return lambda: gym.make(env_id, **kwargs).reset(seed=0, options=options)
+
+
+def _step_after_close(env_id):
+    def call():
+        env = gym.make(env_id)
+        env.reset(seed=0)
+        env.close()
+        env.step(1)
+
+    return call
+
+
+def _reset_after_close(env_id):
+    def call():
+        env = gym.make(env_id)
+        env.close()
+        env.reset(seed=0)
+
+    return call
+
+
+def _step_past_truncation(env_id, **kwargs):
+    def call():
+        env = gym.make(env_id, **kwargs)
+        env.reset(seed=0)
+        while not env.step(1)[3]:
+            pass
+        env.step(1)
+
+    return call
+
+
+def _vector(call):
+    def run():
+        vec = FruitVectorEnv(2, **call.get("make", {}))
+        if "reset" in call:
+            vec.reset(seed=0, options=call["reset"])
+        if "steps" in call:
+            vec.reset(seed=0)
+            for _ in range(call["steps"]):
+                vec.step(np.ones(2, dtype=int))
+        if call.get("close"):
+            vec.reset(seed=0)
+            vec.close()
+            vec.step(np.ones(2, dtype=int))
+
+    return run
+
+
+STR_WEIGHTS = {"weights": {"red": "1", "orange": 0, "green": 0}}
+ONE_STEP = {"max_steps": 1, "autoreset_mode": "Disabled"}
+
+ENV_CASES = [
+    # task weights: real numbers, finite, |w| <= 1e6 (MAX_WEIGHT)
+    (_make(FRUIT, task=STR_WEIGHTS), ["weight 'red'", "must be a number", "'1' (str)"]),
+    (_make(FRUIT, task={"weights": [True, 0, 0]}), ["weight 'red'", "must be a number", "bool"]),
+    (
+        _make(FRUIT, task={"weights": [0, 1e308, 0]}),
+        ["weight 'orange' = 1e+308", "[-1e+06, 1e+06]"],
+    ),
+    (_make(FRUIT, task={"weights": [0, 0, -1e7]}), ["weight 'green' = -1e+07", "out of range"]),
+    (_make(FRUIT, task={"weights": [np.nan, 0, 0]}), ["weight 'red'", "nan", "finite"]),
+    (
+        _make(HIGHWAY, task={"weights": [-1, 0.3, "0.4", 0.3], "params": DRIVING_PARAMS}),
+        ["weight 'speed'", "must be a number", "'0.4' (str)"],
+    ),
+    (
+        _make(ROUNDABOUT, task={"weights": [-1e309, 0, 0, 0], "params": DRIVING_PARAMS}),
+        ["weight 'collision'", "-inf", "finite"],
+    ),
+    (
+        _make(
+            HIGHWAY,
+            task={"weights": [-1, 0, 0, 0], "params": {**DRIVING_PARAMS, "target_gap": "10"}},
+        ),
+        ["task parameter 'target_gap'", "must be a number"],
+    ),
+    (_reset(FRUIT, {"task": STR_WEIGHTS}), ["weight 'red'", "must be a number"]),
+    # constructor arguments
+    (_make(FRUIT, max_steps=0), ["max_steps", "positive integer", "got 0"]),
+    (_make(FRUIT, max_steps=-5), ["max_steps", "positive integer", "got -5"]),
+    (_make(FRUIT, max_steps=2.5), ["max_steps", "positive integer", "got 2.5"]),
+    (_make(FRUIT, max_steps=True), ["max_steps", "positive integer", "got True"]),
+    (_make(FRUIT, render_mode="rgb"), ["render_mode='rgb'", "valid: None, 'human', 'rgb_array'"]),
+    (_make(HIGHWAY, render_mode="video"), ["render_mode='video'", "'rgb_array'"]),
+    (_make(HIGHWAY, fast_sim="no"), ["fast_sim", "True or False", "'no'"]),
+    (_make(HIGHWAY, config={"duration": 0}), ["config['duration']", "positive finite number"]),
+    (_make(HIGHWAY, config={"duration": "30"}), ["config['duration']", "positive", "'30'"]),
+    (_make(ROUNDABOUT, config={"speed_tolerance": -1}), ["config['speed_tolerance']", "positive"]),
+    (_make(HIGHWAY, config={"gap_tolerance": 0.0}), ["config['gap_tolerance']", "positive"]),
+    (_make(ROUNDABOUT, config={"gap_range": 0}), ["config['gap_range']", "positive finite"]),
+    (_make(HIGHWAY, config={"gap_range": float("nan")}), ["config['gap_range']", "got nan"]),
+    (_make(HIGHWAY, config={"policy_frequency": 0}), ["config['policy_frequency']", "positive"]),
+    (
+        _make(HIGHWAY, config={"simulation_frequency": 0.5}),
+        ["config['simulation_frequency'] = 0.5", "below", "config['policy_frequency'] = 1"],
+    ),
+    (_make(HIGHWAY, config={"durration": 10}), ["unknown config key(s) ['durration']", "duration"]),
+    (_make(ROUNDABOUT, config=[("duration", 5)]), ["config for BasisRoundabout-v0", "dict"]),
+    # reset options: only the keys the env knows
+    (_reset(FRUIT, {"tsak": "train/0"}), ["unknown reset option(s) ['tsak']", "valid: 'task'"]),
+    (_reset(HIGHWAY, {"tsak": "train/0"}), ["['tsak']", "valid: 'task', 'config'"]),
+    (_reset(ROUNDABOUT, {"config": {"duration": -1}}), ["config['duration']", "positive"]),
+    (_reset(FRUIT, "train/0"), ["reset options", "must be a dict", "str"]),
+    # step and reset out of order
+    (_step_after_close(FRUIT), ["BasisFruit-v1 is closed", "make a new env"]),
+    (_step_after_close(HIGHWAY), ["BasisHighway-v0 is closed", "make a new env"]),
+    (_reset_after_close(ROUNDABOUT), ["BasisRoundabout-v0 is closed", "make a new env"]),
+    (_step_past_truncation(FRUIT, max_steps=2), ["no episode running", "call reset()"]),
+    (
+        _step_past_truncation(ROUNDABOUT, config={"duration": 2}),
+        ["BasisRoundabout-v0 has no episode running", "call reset()"],
+    ),
+    # the batched Fruit engine refuses what the MiniGrid env refuses
+    (_vector({"make": {"task": STR_WEIGHTS}}), ["weight 'red'", "must be a number"]),
+    (_vector({"make": {"max_steps": 0}}), ["max_steps", "positive integer"]),
+    (_vector({"make": {"max_episode_steps": -1}}), ["max_episode_steps", "positive integer"]),
+    (_vector({"reset": {"tsak": "test"}}), ["['tsak']", "valid: 'task', 'reset_mask'"]),
+    (_vector({"close": True}), ["FruitVectorEnv is closed", "make a new one"]),
+    (_vector({"make": ONE_STEP, "steps": 2}), ["env(s) [0, 1]", "not reset", "reset_mask"]),
+]
+
+
+@pytest.mark.parametrize(
+    "call, words", ENV_CASES, ids=[f"{i}:{words[0]}" for i, (_, words) in enumerate(ENV_CASES)]
+)
+@pytest.mark.filterwarnings("ignore:.*render_mode.*not in the possible render_modes")
+def test_envs_refuse_bad_input(call, words):
+    with pytest.raises(ValueError) as error:
+        call()
+    message = str(error.value)
+    assert "\n" not in message, message
+    for word in words:
+        assert word in message, (word, message)

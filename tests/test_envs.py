@@ -159,6 +159,77 @@ def test_bad_action_is_refused(env_id):
         env.unwrapped.step(7)
 
 
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_action_space_keeps_its_seed_across_resets(env_id):
+    """One action space object for the env's life: seeded, it gives the seeded sequence across
+    resets (highway-env builds a new space on every reset and draws from it in reset)."""
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    space = env.action_space
+    space.seed(0)
+    samples = [int(space.sample()) for _ in range(10)]
+    env.reset(seed=1)
+    env.reset(seed=2, options={"task": "train/1"})
+    assert env.action_space is space and env.unwrapped.action_space is space
+    samples += [int(env.action_space.sample()) for _ in range(10)]
+    fresh = gym.make(env_id)
+    fresh.reset(seed=0)
+    fresh.action_space.seed(0)
+    assert samples == [int(fresh.action_space.sample()) for _ in range(20)]
+    observation_space = env.observation_space
+    env.reset(seed=3)
+    assert env.observation_space is observation_space
+
+
+def _short(env_id):
+    """An env with episodes of 3 steps."""
+    if env_id == "BasisFruit-v1":
+        return gym.make(env_id, max_steps=3)
+    return gym.make(env_id, config={"duration": 3})
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_step_after_truncation_or_close_raises(env_id):
+    from basis_bench.envs.multitask import EnvClosed, ResetNeeded
+
+    env = _short(env_id)
+    with pytest.raises(ResetNeeded, match="call reset"):
+        env.unwrapped.step(1)  # the unwrapped env itself refuses a step before its first reset
+    env.reset(seed=0)
+    truncations = [env.step(1)[3] for _ in range(3)]
+    assert truncations == [False, False, True]
+    for _ in range(2):  # refused, and refused again: nothing was stepped
+        with pytest.raises(ResetNeeded, match=r"truncated or terminated\); call reset\(\)"):
+            env.step(1)
+        with pytest.raises(ValueError, match="call reset"):  # a ValueError too
+            env.unwrapped.step(1)
+    env.reset()
+    assert env.step(1)[3] is False  # a reset starts a new episode
+    env.close()
+    env.close()  # closing twice is fine (gymnasium's checker asks for it)
+    with pytest.raises(EnvClosed, match="step\\(\\) after close\\(\\) is refused: make a new env"):
+        env.step(1)
+    with pytest.raises(gym.error.ClosedEnvironmentError, match="closed"):
+        env.reset(seed=0)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_a_refused_reset_changes_nothing(env_id):
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    bad = {"task": "train/1", "tsak": "train/2"}
+    if env_id != "BasisFruit-v1":
+        bad = {"task": "train/1", "config": {"duration": 0}}
+    with pytest.raises(ValueError):
+        env.reset(seed=1, options=bad)
+    assert env.unwrapped.task.name == "test"
+    if env_id != "BasisFruit-v1":
+        assert env.unwrapped.config["duration"] > 0
+        # highway-env's own reset option, config, still applies.
+        env.reset(seed=0, options={"config": {"duration": 2}})
+        assert [env.step(1)[3] for _ in range(2)] == [False, True]
+
+
 # ---------------------------------------------------------------------- Fruit
 def test_fruit_counts_respawn_and_fixed_horizon():
     env = gym.make("BasisFruit-v1")

@@ -12,6 +12,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 from basis_bench.envs.fruit import FRUIT_COLOURS, FRUIT_TASKS, BasisFruitEnv
 from basis_bench.envs.fruit_vector import FruitVectorEnv, measure_fruit_speedup
+from basis_bench.envs.multitask import EnvClosed, ResetNeeded
 
 TEST_ID = "BasisFruitVecTest-v0"
 if TEST_ID not in gym.registry:
@@ -166,15 +167,30 @@ def test_desynchronised_envs_and_per_env_tasks():
 
 
 def test_disabled_autoreset_mode():
+    """No autoreset: envs reset apart end apart, and a step while one is truncated and not reset
+    raises (naming it) in the batch as in BasisFruitEnv, stepping nothing."""
     vec = FruitVectorEnv(3, max_steps=20, autoreset_mode="Disabled")
     ref = Mirror(3, AutoresetMode.DISABLED, max_steps=20)
     vec.reset(seed=9)
     ref.reset(9)
     rng = np.random.default_rng(9)
-    _run(vec, ref, AutoresetMode.DISABLED, rng, 25)  # past the horizon: both go on, truncated
+    _run(vec, ref, AutoresetMode.DISABLED, rng, 5)
+    vec.reset(options={"reset_mask": np.array([False, True, False])})
+    ref.reset(None, envs=[1])
+    _run(vec, ref, AutoresetMode.DISABLED, rng, 15)  # envs 0 and 2 truncate on the last one
+    with pytest.raises(ResetNeeded, match=r"env\(s\) \[0, 2\] .*reset_mask"):
+        vec.step(np.zeros(3, dtype=int))
+    for i in (0, 2):
+        with pytest.raises(ResetNeeded, match="call reset"):
+            ref.envs[i].step(0)
     vec.reset(options={"reset_mask": np.array([True, False, True])})
     ref.reset(None, envs=[0, 2])
-    _run(vec, ref, AutoresetMode.DISABLED, rng, 30)
+    _run(vec, ref, AutoresetMode.DISABLED, rng, 5)  # env 1 truncates: 20 steps since its reset
+    with pytest.raises(ResetNeeded, match=r"env\(s\) \[1\]"):
+        vec.step(np.zeros(3, dtype=int))
+    vec.reset(options={"reset_mask": np.array([False, True, False])})
+    ref.reset(None, envs=[1])
+    _run(vec, ref, AutoresetMode.DISABLED, rng, 10)
 
 
 def test_same_step_infos_follow_sync_vector_env():
@@ -272,6 +288,26 @@ def test_bad_arguments_are_refused():
         vec.reset(seed=[1, 2, 3])
     with pytest.raises(ValueError, match="unknown reset option"):
         vec.reset(options={"tsak": "train/0"})
+    for bad in (0, -1, 2.5, True, "256"):
+        with pytest.raises(ValueError, match="max_steps for BasisFruit-v1 must be a positive int"):
+            FruitVectorEnv(2, max_steps=bad)
+    with pytest.raises(ValueError, match="max_episode_steps .* positive integer"):
+        FruitVectorEnv(2, max_episode_steps=0)
+    with pytest.raises(ValueError, match="weight 'red'.* must be a number, got '1'"):
+        FruitVectorEnv(2, task={"weights": {"red": "1", "orange": 0, "green": 0}})
+    with pytest.raises(ValueError, match=r"weight 'green' = 1e\+308 .* out of range"):
+        vec.reset(options={"task": [{"weights": [0, 0, 1e308]}] * 2})
+
+
+def test_closed_vector_env_refuses_steps_and_resets():
+    vec = FruitVectorEnv(2)
+    vec.reset(seed=0)
+    vec.close()
+    vec.close()  # again is fine
+    with pytest.raises(EnvClosed, match="closed"):
+        vec.step(np.zeros(2, dtype=int))
+    with pytest.raises(EnvClosed, match="closed"):
+        vec.reset(seed=0)
 
 
 def test_task_switching():

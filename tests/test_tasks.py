@@ -69,6 +69,22 @@ def test_task_round_trips_through_mapping():
         ("BasisFruit-v1", {"weights": [np.nan, 0, 0]}, ["weight 'red'", "nan", "finite"]),
         ("BasisFruit-v1", {"weights": [0, np.inf, 0]}, ["weight 'orange'", "inf", "finite"]),
         ("BasisFruit-v1", {"weights": ["a", 0, 0]}, ["weight 'red'", "must be a number"]),
+        (
+            "BasisFruit-v1",
+            {"weights": {"red": "1", "orange": 0, "green": 0}},
+            ["weight 'red'", "must be a number", "'1' (str)"],
+        ),
+        ("BasisFruit-v1", {"weights": [True, 0, 0]}, ["weight 'red'", "must be a number", "bool"]),
+        ("BasisFruit-v1", {"weights": [0, np.bool_(0), 0]}, ["weight 'orange'", "bool"]),
+        ("BasisFruit-v1", {"weights": [None, 0, 0]}, ["weight 'red'", "must be a number", "None"]),
+        (
+            "BasisFruit-v1",
+            {"weights": [1e308, 0, 0]},
+            ["weight 'red' = 1e+308", "out of range", "[-1e+06, 1e+06]"],
+        ),
+        ("BasisFruit-v1", {"weights": [0, 0, -2e6]}, ["weight 'green' = -2e+06", "out of range"]),
+        ("BasisFruit-v1", {"weights": [10**400, 0, 0]}, ["weight 'red'", "inf", "finite"]),
+        ("BasisFruit-v1", {"weights": [1, [0, 1], 0]}, ["shape ragged", "expected shape (3,)"]),
         ("BasisFruit-v1", {"params": {}}, ["no 'weights'", "red, orange, green"]),
         ("BasisFruit-v1", {"weights": [1, 0, 0], "colour": 1}, ["unknown task key", "'colour'"]),
         ("BasisFruit-v1", 3, ["must be a task name", "int"]),
@@ -110,6 +126,22 @@ def test_task_round_trips_through_mapping():
             ["task parameter 'target_speed'", "nan", "finite"],
         ),
         ("BasisRoundabout-v0", {"weights": [-1, 0.3, 0.4]}, ["expected shape (4,)", "collision"]),
+        (
+            "BasisHighway-v0",
+            {
+                "weights": [-1, 0.3, 0.4, 0.3],
+                "params": {"target_speed": "28", "target_gap": 10, "preferred_lane": 0},
+            },
+            ["task parameter 'target_speed'", "must be a number", "'28' (str)"],
+        ),
+        (
+            "BasisHighway-v0",
+            {
+                "weights": [-1, 0.3, 0.4, 0.3],
+                "params": {"target_speed": 28, "target_gap": 10, "preferred_lane": True},
+            },
+            ["task parameter 'preferred_lane'", "must be a number", "bool"],
+        ),
     ],
 )
 def test_bad_tasks_are_refused_with_a_clear_message(env_id, spec, words):
@@ -130,6 +162,19 @@ def test_bad_tasks_are_refused_by_the_env(env_id):
         env.reset(options={"task": "nope"})
     with pytest.raises(ValueError, match="task_obs='image'"):
         gym.make(env_id, task_obs="image")
+
+
+def test_numbers_of_every_numeric_type_are_weights():
+    """Valid input is unchanged: ints, floats, numpy numbers and 0-d arrays, up to MAX_WEIGHT."""
+    from basis_bench.tasks import MAX_WEIGHT
+
+    space = basis_bench.task_space("BasisFruit-v1")
+    task = space.task({"weights": [np.float32(0.5), np.int64(1), np.array(2.0)]})
+    assert task.weights == {"red": 0.5, "orange": 1.0, "green": 2.0}
+    assert all(type(w) is float for w in task.weights.values())
+    assert space.task({"weights": [1, 0, 0]}).weights == space.task("train/0").weights
+    edge = space.task({"weights": [MAX_WEIGHT, -MAX_WEIGHT, 0]})
+    assert edge.weights["red"] == 1e6 and edge.weights["orange"] == -1e6
 
 
 def test_onehot_needs_a_pretraining_task():

@@ -30,11 +30,13 @@ for every remaining step, and every agent, expert and learner is treated the sam
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 from gymnasium import spaces
 
 from basis_bench.envs.fast_road import use_fast_observation, use_fast_road
-from basis_bench.envs.multitask import MultiTaskMixin
+from basis_bench.envs.multitask import MultiTaskMixin, check_positive, check_render_mode
 from basis_bench.tasks import TaskSpec
 
 DRIVING_TERMS = ("collision", "lane", "speed", "gap")
@@ -55,12 +57,49 @@ def closeness(value: float, target: float, tolerance: float) -> float:
     return 1.0 - min(1.0, abs(value - target) / tolerance)
 
 
+POSITIVE_CONFIG = (
+    "duration",
+    "speed_tolerance",
+    "gap_tolerance",
+    "gap_range",
+    "policy_frequency",
+    "simulation_frequency",
+)
+"""Config knobs that must be positive finite numbers (and ``simulation_frequency`` at least
+``policy_frequency``: with fewer simulation steps than decisions the world stands still)."""
+
+
+def check_driving_config(config: Mapping, env_id: str) -> None:
+    """ValueError, naming the knob and what is valid, for a config the driving envs cannot
+    run: a knob of :data:`POSITIVE_CONFIG` that is not a positive finite number (``0``, a
+    negative, ``nan``, ``inf``, a string or a bool), or a ``simulation_frequency`` below
+    ``policy_frequency``."""
+    for key in POSITIVE_CONFIG:
+        check_positive(config[key], f"config[{key!r}]", env_id)
+    simulation = config["simulation_frequency"]
+    if simulation < config["policy_frequency"]:
+        raise ValueError(
+            f"config['simulation_frequency'] = {simulation} for {env_id} is below "
+            f"config['policy_frequency'] = {config['policy_frequency']}; valid: at least one "
+            "simulation step per decision"
+        )
+
+
 class DrivingTaskMixin(MultiTaskMixin):
     """Multi-task step, reset and reward for a highway-env ``AbstractEnv`` subclass.
 
     The host class provides ``default_config()`` with the knobs ``speed_tolerance``,
     ``gap_tolerance`` and ``gap_range`` besides highway-env's own.
+
+    Besides the task checks of :class:`~basis_bench.envs.multitask.MultiTaskMixin`, a
+    ``config`` (at construction, in ``configure`` or as ``reset(options={"config": ...})``)
+    with an unknown key or a knob out of range (:func:`check_driving_config`) is refused before
+    it is applied, and the env keeps one ``action_space`` and ``observation_space`` object across
+    resets (highway-env builds new ones on every reset, which would drop a seed given with
+    ``env.action_space.seed(...)``).
     """
+
+    RESET_OPTIONS = ("task", "config")
 
     def __init__(
         self,
@@ -70,10 +109,52 @@ class DrivingTaskMixin(MultiTaskMixin):
         render_mode: str | None = None,
         fast_sim: bool = True,
     ):
+        env_id = self.task_space.env_id
+        check_render_mode(render_mode, self.metadata, env_id)
+        if not isinstance(fast_sim, bool | np.bool_):
+            raise ValueError(f"fast_sim for {env_id} must be True or False, got {fast_sim!r}")
         self._init_task(task, task_obs)
         self._crashed = False
-        self.fast_sim = fast_sim
+        self._kept_spaces = None
+        self.fast_sim = bool(fast_sim)
         super().__init__(config=config, render_mode=render_mode)
+        self._needs_reset = True  # highway-env resets in __init__; the user's reset starts play
+
+    def configure(self, config: dict | None) -> None:
+        """highway-env's ``configure`` (a shallow update), refusing an unknown key or a knob
+        out of range before anything is changed."""
+        self._check_config(config)
+        super().configure(config)
+
+    def _check_config(self, config: dict | None) -> None:
+        env_id = self.task_space.env_id
+        if config:
+            if not isinstance(config, Mapping):
+                raise ValueError(
+                    f"config for {env_id} must be a dict of overrides, not {type(config).__name__}"
+                )
+            unknown = [k for k in config if k not in self.config]
+            if unknown:
+                raise ValueError(
+                    f"unknown config key(s) {unknown} for {env_id}; valid: "
+                    f"{', '.join(sorted(self.config))}"
+                )
+            check_driving_config({**self.config, **config}, env_id)
+
+    def _keep_spaces(self) -> None:
+        """Put back the spaces of the first reset when highway-env's new ones equal them, so a
+        seeded ``env.action_space`` keeps its generator (and its place in it) across resets.
+
+        Called after highway-env's reset, which draws one ``action_space.sample()`` for its own
+        info: that draw comes from the new, discarded space, never from the kept one.
+        """
+        if self._kept_spaces is not None:
+            action_space, observation_space = self._kept_spaces
+            if action_space == self.action_space:
+                self.action_space = action_space
+            if observation_space == self.observation_space:
+                self.observation_space = observation_space
+        self._kept_spaces = (self.action_space, self.observation_space)
 
     def _reset(self) -> None:
         super()._reset()
@@ -124,12 +205,16 @@ class DrivingTaskMixin(MultiTaskMixin):
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if isinstance(options, Mapping) and "config" in options:
+            self._check_config(options["config"])  # before anything changes (the task too)
         self._reset_task(options)
         self._crashed = False
         obs, _ = super().reset(seed=seed, options=options)
+        self._keep_spaces()
         return self._observation(obs), {"task": self.task, "speed": self.vehicle.speed}
 
     def step(self, action):
+        self._check_step()
         if not self.action_space.contains(action):
             raise ValueError(
                 f"action {action!r} is invalid for {self.task_space.env_id}; "
@@ -150,6 +235,7 @@ class DrivingTaskMixin(MultiTaskMixin):
             action=int(action),
         )
         truncated = self.time >= self.config["duration"]
+        self._end_step(False, truncated)
         if self.render_mode == "human":
             self.render()
         return self._observation(obs), reward, False, truncated, info

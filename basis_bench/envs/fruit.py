@@ -11,7 +11,7 @@ from minigrid.core.world_object import Ball
 from minigrid.minigrid_env import MiniGridEnv
 from minigrid.utils.rendering import fill_coords, point_in_circle
 
-from basis_bench.envs.multitask import MultiTaskMixin
+from basis_bench.envs.multitask import MultiTaskMixin, check_positive, check_render_mode
 from basis_bench.tasks import TaskSpace, TaskSpec
 
 FRUIT_COLOURS = ("red", "orange", "green")
@@ -129,11 +129,26 @@ class BasisFruitEnv(MultiTaskMixin, MiniGridEnv):
             :class:`~basis_bench.tasks.Task` or a mapping ``{"weights": ...}``;
             ``reset(options={"task": ...})`` switches it.
         task_obs: ``None`` (default), ``"onehot"`` or ``"vector"``.
-        max_steps: episode length.
+        max_steps: episode length, a positive integer.
         render_mode: ``"rgb_array"`` or ``"human"``.
+
+    **Bad input is refused** with a one-line ``ValueError`` that names the field and what is
+    valid: a task weight that is not a real number (a string such as ``"1"``, a ``bool``), not
+    finite or outside ``[-1e6, 1e6]`` (:data:`~basis_bench.tasks.MAX_WEIGHT`); ``max_steps`` not a
+    positive integer; an unknown ``render_mode``; an unknown ``reset`` option (valid:
+    ``task``). ``step`` before ``reset`` or after the episode was truncated raises
+    :class:`~basis_bench.envs.multitask.ResetNeeded` (call ``reset``), ``step`` or ``reset``
+    after ``close`` :class:`~basis_bench.envs.multitask.EnvClosed`; both are ``ValueError``
+    and gymnasium's ``ResetNeeded`` / ``ClosedEnvironmentError``.
 
     **Version History**
 
+    * v1 (2026-12-15, input checks): bad input is refused as above, where it was accepted
+      before (a step past truncation went on, truncated again; ``max_steps=0`` gave episodes
+      of 1 step; a typo'd ``reset`` option was ignored; ``"1"`` and ``True`` were read as 1).
+      Valid input behaves exactly as before (the same observations, rewards and draws), so the
+      id is unchanged. The batched engine (``FruitVectorEnv``) refuses the same input, and a
+      step of an env truncated under ``autoreset_mode="Disabled"`` that was not reset raises.
     * v1 (2026-12-15, later): the validation task ``val`` added; additive, every existing task
       behaves as before, so the id is unchanged.
     * v1 (2026-12-15): the test task weighs red 0.65 / orange 0.35 (v0 began with the paper's
@@ -154,6 +169,9 @@ class BasisFruitEnv(MultiTaskMixin, MiniGridEnv):
         max_steps: int = 256,
         render_mode: str | None = None,
     ):
+        env_id = self.task_space.env_id
+        max_steps = check_positive(max_steps, "max_steps", env_id, integer=True)
+        check_render_mode(render_mode, self.metadata, env_id)
         super().__init__(
             mission_space=MissionSpace(mission_func=lambda: "pick the fruits the task rewards"),
             grid_size=self.SIZE,
@@ -187,9 +205,9 @@ class BasisFruitEnv(MultiTaskMixin, MiniGridEnv):
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._reset_task(options)  # first: refused options change nothing
         # gymnasium's reset seeds np_random; MiniGridEnv.reset would also build a partial view.
         super(MiniGridEnv, self).reset(seed=seed)
-        self._reset_task(options)
         self.agent_pos, self.agent_dir = (-1, -1), 0
         self._gen_grid(self.width, self.height)
         self.carrying = None
@@ -199,6 +217,7 @@ class BasisFruitEnv(MultiTaskMixin, MiniGridEnv):
         return self._observation(self._encode()), {"task": self.task}
 
     def step(self, action):
+        self._check_step()
         if isinstance(action, bool | np.bool_) or not self.action_space.contains(action):
             raise ValueError(f"action {action!r} is invalid for BasisFruit-v1; valid: 0, 1, 2, 3")
         self.step_count += 1
@@ -221,6 +240,7 @@ class BasisFruitEnv(MultiTaskMixin, MiniGridEnv):
         reward, info = self._reward_and_info(features)
         info["picked"] = picked
         truncated = self.step_count >= self.max_steps
+        self._end_step(False, truncated)
         if self.render_mode == "human":
             self.render()
         return self._observation(self._encode()), reward, False, truncated, info

@@ -50,7 +50,13 @@ from minigrid.core.constants import COLOR_TO_IDX, OBJECT_TO_IDX
 from minigrid.core.world_object import Wall
 
 from basis_bench.envs.fruit import FRUIT_COLOURS, FRUIT_TASKS, BasisFruitEnv, Fruit
-from basis_bench.envs.multitask import TASK_OBS_MODES
+from basis_bench.envs.multitask import (
+    TASK_OBS_MODES,
+    EnvClosed,
+    ResetNeeded,
+    check_options,
+    check_positive,
+)
 from basis_bench.tasks import Task, TaskSpec
 
 __all__ = ["FruitVectorEnv", "measure_fruit_speedup"]
@@ -142,7 +148,14 @@ class FruitVectorEnv(gymnasium.vector.VectorEnv):
       ``picked`` of such an env stay those of its step, so ``reward == weights . reward_features``
       holds on every step.
     * ``DISABLED``: no autoreset; reset ended envs with ``reset(options={"reset_mask": mask})``.
-      An env stepped past its horizon goes on, as ``BasisFruitEnv`` does, truncated each step.
+      A step while an env is truncated and not reset raises
+      :class:`~basis_bench.envs.multitask.ResetNeeded` naming those envs, as ``BasisFruitEnv``
+      (and so ``SyncVectorEnv`` of it) does; nothing is stepped then.
+
+    **Bad input** is refused as ``BasisFruitEnv`` refuses it (a one-line ``ValueError`` naming
+    the field and what is valid): bad task weights, ``max_steps`` (or ``max_episode_steps``)
+    not a positive integer, an unknown reset option (valid: ``task``, ``reset_mask``); ``step``
+    or ``reset`` after ``close`` raises :class:`~basis_bench.envs.multitask.EnvClosed`.
 
     **Reset options**: ``task`` switches the task (a spec for all envs, or a list of
     ``num_envs`` specs, one per env); ``reset_mask`` (bool ``(num_envs,)``) resets only those envs.
@@ -193,9 +206,11 @@ class FruitVectorEnv(gymnasium.vector.VectorEnv):
                 f"render_mode={render_mode!r}: FruitVectorEnv does not render; render a "
                 "BasisFruitEnv, or use make_vec(..., vectorization_mode='sync')"
             )
-        horizon = max_steps if max_episode_steps is None else min(max_steps, max_episode_steps)
-        if int(horizon) != horizon or horizon < 1:
-            raise ValueError(f"max_steps must be a positive integer, got {horizon!r}")
+        env_id = FRUIT_TASKS.env_id
+        horizon = check_positive(max_steps, "max_steps", env_id, integer=True)
+        if max_episode_steps is not None:
+            limit = check_positive(max_episode_steps, "max_episode_steps", env_id, integer=True)
+            horizon = min(horizon, limit)
 
         n = self.num_envs = int(num_envs)
         self.task_obs = task_obs
@@ -296,7 +311,12 @@ class FruitVectorEnv(gymnasium.vector.VectorEnv):
                 an int ``s`` (env ``i`` gets ``s + i``) or a list of ``num_envs`` ints or ``None``.
             options: ``{"task": spec or list of specs, "reset_mask": bool array}``, both optional.
         """
-        options = dict(options or {})
+        if self.closed:
+            raise EnvClosed(
+                "FruitVectorEnv is closed; reset() and step() after close() are refused: make "
+                "a new one"
+            )
+        options = check_options(options, ("task", "reset_mask"), "FruitVectorEnv")
         mask = options.pop("reset_mask", None)
         if mask is None:
             envs = np.arange(self.num_envs)
@@ -311,12 +331,6 @@ class FruitVectorEnv(gymnasium.vector.VectorEnv):
             envs = np.flatnonzero(mask)
             if not self._has_reset and len(envs) < self.num_envs:
                 raise ValueError("the first reset resets every env: give no reset_mask")
-        unknown = set(options) - {"task"}
-        if unknown:
-            raise ValueError(
-                f"unknown reset option(s) {sorted(unknown)} for FruitVectorEnv; valid: "
-                "'task', 'reset_mask'"
-            )
 
         if seed is None:
             seeds = [None] * self.num_envs
@@ -347,11 +361,22 @@ class FruitVectorEnv(gymnasium.vector.VectorEnv):
     def step(self, actions):
         """Step every env with its action; returns batched ``(obs, rewards, terminations,
         truncations, infos)`` as the class docstring describes."""
+        if self.closed:
+            raise EnvClosed(
+                "FruitVectorEnv is closed; step() after close() is refused: make a new one"
+            )
         if not self._has_reset:
-            raise gymnasium.error.ResetNeeded("call reset() before step() on FruitVectorEnv")
+            raise ResetNeeded("call reset() before step() on FruitVectorEnv")
         actions = self._check_actions(actions)
         n = self.num_envs
         mode = self.autoreset_mode
+        if mode is AutoresetMode.DISABLED and self._ended.any():
+            ended = np.flatnonzero(self._ended).tolist()
+            raise ResetNeeded(
+                f"env(s) {ended[:10]} of FruitVectorEnv were truncated and not reset "
+                "(autoreset_mode Disabled); reset them with reset(options={'reset_mask': mask}) "
+                "before step()"
+            )
         resetting = self._ended if mode is AutoresetMode.NEXT_STEP else None
         any_resetting = resetting is not None and resetting.any()
 
