@@ -246,7 +246,8 @@ def test_the_irl_task_reward_is_unreachable_from_the_problem(demo_root):
     assert not hasattr(problem.demonstrations, "rewards")
     with pytest.raises(BudgetExceededError):
         for _ in range(300):
-            env.step(0)
+            if env.step(0)[3]:  # truncated: an env refuses to step past its episode
+                env.reset()
 
 
 def _is_true_reward_env(obj) -> bool:
