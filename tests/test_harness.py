@@ -71,6 +71,8 @@ def tiny_spec(agents, demos=(20, 60), seeds=(0,)) -> SweepSpec:
         eval_episodes=1,
         heldout_episodes=1,
         epic=False,
+        coverage_episodes=1,
+        reference_reoptimise=("constant", "true"),
     )
 
 
@@ -116,6 +118,8 @@ def test_cli_sweep_runs_the_example_agent_end_to_end(tmp_path, monkeypatch):
         "--heldout-episodes",
         "1",
         "--no-epic",
+        "--coverage-episodes",
+        "1",
         "--results",
         str(results),
         "--name",
@@ -129,11 +133,17 @@ def test_cli_sweep_runs_the_example_agent_end_to_end(tmp_path, monkeypatch):
     assert len(records) == 8 and all(r["status"] == "ok" for r in records)
     record = next(r for r in records if r["agent"]["name"] == "my-agent")
     assert record["dataset"]["data_sha256"] and record["provenance"]["package_versions"]
-    assert record["metrics"]["reward_mse"] is not None
-    assert record["metrics"]["behaviour"]["kind"] == "fruit_colour_shares"
+    metrics = record["metrics"]
+    assert metrics["reward_mse_raw"] is not None and metrics["reward_affine_mse"] is not None
+    assert metrics["reoptimised_value_difference"] == pytest.approx(
+        metrics["ceiling_return"] - metrics["reoptimised_return"]
+    )
+    assert len(metrics["reoptimised_returns"]) == len(metrics["agent_returns"]) == 1
+    assert metrics["behaviour"]["kind"] == "fruit_colour_shares"
     assert record["budgets"]["irl_gradient_steps"] == 3
     assert (sweep / "leaderboard" / "README.md").is_file()
-    assert (sweep / "leaderboard" / "plots" / f"{FRUIT}-value-difference.png").stat().st_size
+    plot = sweep / "leaderboard" / "plots" / f"{FRUIT}-reoptimised-value-difference.png"
+    assert plot.stat().st_size
     assert validate_folder(results) == {sweep: ([], 8)}
     # A rerun finds every cell done and runs none.
     assert (
@@ -152,6 +162,8 @@ def test_cli_sweep_runs_the_example_agent_end_to_end(tmp_path, monkeypatch):
             "--heldout-episodes",
             "1",
             "--no-epic",
+            "--coverage-episodes",
+            "1",
             "--irl-steps",
             "3",
             "--results",
@@ -217,6 +229,8 @@ def test_sigkill_mid_sweep_then_rerun_completes_it(tmp_path, agent_file):
         "--heldout-episodes",
         "1",
         "--no-epic",
+        "--coverage-episodes",
+        "1",
         "--irl-steps",
         "3",
         "--results",
@@ -314,14 +328,26 @@ def test_leaderboard_command_writes_readme_csv_and_plots(tmp_path, agent_file):
     out = tmp_path / "board"
     assert cli("leaderboard", "--results", str(tmp_path / "r"), "--out", str(out)) == 0
     readme = (out / "README.md").read_text()
-    assert f"## {FRUIT}: value difference" in readme and "IQM" in readme
-    assert f"## {FRUIT}: reward error (MSE)" in readme
-    assert f"## {FRUIT}: reward error (EPIC distance)" in readme
+    titles = [line for line in readme.splitlines() if line.startswith(f"### {FRUIT}")]
+    assert titles == [
+        f"### {FRUIT}: re-optimised value difference ↓",
+        f"### {FRUIT}: imitation value difference ↓",
+        f"### {FRUIT}: reward: EPIC distance ↓",
+        f"### {FRUIT}: reward: affine MSE ↓",
+        f"### {FRUIT}: reward: Pearson correlation ↑",
+        f"### {FRUIT}: reward: raw MSE (the paper's; scale-dependent) ↓",
+    ]
+    assert "| *policy: copy-the-prior (train/0)* |" in readme  # train/0 beats train/1 on Fruit
+    assert "| *reward: constant* |" in readme and "**seeds**: 2 (0, 1)" in readme
     lines = (out / "leaderboard.csv").read_text().splitlines()
-    assert lines[0].startswith("env_id,agent,n_demos") and len(lines) == 3
+    assert lines[0].startswith("env_id,kind,agent,n_demos")
+    kinds = [line.split(",")[1] for line in lines[1:]]
+    assert kinds == ["agent"] * 2 + ["reference policy"] * 4 + ["reference reward"] * 7
     assert {p.name for p in (out / "plots").iterdir()} == {
-        f"{FRUIT}-value-difference.png",
-        f"{FRUIT}-reward-error.png",
+        f"{FRUIT}-reoptimised-value-difference.png",
+        f"{FRUIT}-imitation-value-difference.png",
+        f"{FRUIT}-reward-epic.png",
+        f"{FRUIT}-reward-affine-mse.png",
         f"{FRUIT}-behaviour.png",
     }
 
@@ -361,12 +387,21 @@ def test_driving_sweep_or_skip(tmp_path, agent_file):
         eval_episodes=1,
         heldout_episodes=1,
         epic=True,
+        coverage_episodes=1,
+        coverage_sources=("expert/test", "random"),
+        prior_tasks=("train/0",),
+        epic_transitions=64,
     )
     result = run_sweep(spec, tmp_path / "sweep", progress=False, console=Console(quiet=True))
     record = read_record(record_path(tmp_path / "sweep", spec.cells()[0]))
     assert result.failed == [], record["error"]
     assert record["metrics"]["behaviour"]["kind"] == "lane_occupancy"
     assert record["metrics"]["epic_distance"] is not None
+    assert record["metrics"]["reoptimised_value_difference"] is not None
+    reference = record["reference"]
+    assert set(reference["policies"]) == {"expert", "random", "copy-the-prior", "learner-ceiling"}
+    assert reference["rewards"]["true"]["scores"]["epic"] == 0.0
+    assert reference["rewards"]["true"]["reoptimised"]["value_difference"] == 0.0
 
 
 def test_a_cached_dataset_of_another_expert_is_collected_again(tmp_path, monkeypatch):

@@ -22,6 +22,7 @@ LAYERS = (
     {"envs"},
     {"rollouts"},
     {"experts", "metrics"},
+    {"reoptimise"},
     {"demos"},
     {"agents"},
     {"harness"},

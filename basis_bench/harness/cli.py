@@ -59,6 +59,11 @@ def add_harness_commands(commands: argparse._SubParsersAction) -> None:
     run.add_argument("--heldout-episodes", type=int, help="held-out expert episodes per seed")
     run.add_argument("--no-epic", action="store_true", help="skip the EPIC distance")
     run.add_argument(
+        "--coverage-episodes",
+        type=_positive,
+        help="episodes of each coverage source, the reward scores' transitions (profile's)",
+    )
+    run.add_argument(
         "--results",
         type=Path,
         default=DEFAULT_RESULTS,
@@ -128,6 +133,25 @@ def _seeds(text: str) -> tuple[int, ...]:
     return values
 
 
+def _reference_options(profile, args) -> dict:
+    """The coverage, copy-the-prior and reward-score settings of a profile (the spec's defaults
+    without one), ``--coverage-episodes`` applied."""
+    from basis_bench.harness.spec import SweepSpec
+
+    fields = (
+        "coverage_episodes",
+        "coverage_sources",
+        "prior_tasks",
+        "epic_transitions",
+        "reference_reoptimise",
+    )
+    source = profile if profile is not None else SweepSpec((), (), (), ())
+    options = {name: getattr(source, name) for name in fields}
+    if args is not None and args.coverage_episodes:
+        options["coverage_episodes"] = args.coverage_episodes
+    return options
+
+
 def build_spec(args: argparse.Namespace):
     """The :class:`SweepSpec` of a ``run`` command line, its skipped agents and whether the
     profile prints the leaderboard (raises ``SweepError``/``AgentError`` for bad input)."""
@@ -184,6 +208,7 @@ def build_spec(args: argparse.Namespace):
         epic=False if args.no_epic else (profile.epic if profile else True),
         profile=profile_name,
         agent_configs=dict(profile.agent_configs) if profile else {},
+        **_reference_options(profile, args),
     )
     spec.check()
     default = None
@@ -199,6 +224,7 @@ def build_spec(args: argparse.Namespace):
             epic=profile.epic,
             profile=profile_name,
             agent_configs=dict(profile.agent_configs),
+            **_reference_options(profile, None),
         )
     show = (
         args.leaderboard
@@ -257,7 +283,7 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
         from basis_bench.harness.leaderboard import write_leaderboard
 
         records, _ = load_results(sweep_dir)
-        render_table(aggregate(records), console, title=f"leaderboard ({name})")
+        render_table(aggregate(records), console, title=f"leaderboard ({name})", records=records)
         written = write_leaderboard(records, sweep_dir / "leaderboard")
         console.print(f"leaderboard files: {escape(str(written[0].parent))}")
     return 1 if result.failed else 0
@@ -281,7 +307,7 @@ def cmd_leaderboard(args: argparse.Namespace, console: Console) -> int:
     if not records:
         console.print(f"[red]error:[/red] no result records under {escape(str(args.results))}")
         return 2
-    render_table(aggregate(records), console)
+    render_table(aggregate(records), console, records=records)
     if not args.no_files:
         out = args.out
         if out is None:

@@ -1,25 +1,42 @@
 """One cell, start to finish: pre-train (or load the shared state), fit, evaluate, record.
 
-The metrics of an ``ok`` record (``record["metrics"]``):
+The metrics of an ``ok`` record (``record["metrics"]``, format ``basis-bench-result/2``); every
+score is on the run seed's evaluation episodes or coverage set, shared by every agent:
 
-======================  ========================================================================
-``agent_return``        mean true return of the agent's policy over the eval-stream episodes
-``agent_returns``       the per-episode returns
-``expert_return``       the expert's mean return on the same episodes (``random_return``: the
-                        uniform random policy's)
-``value_difference``    expected value difference, expert minus agent (lower is better)
-``normalised_score``    (agent - random) / (expert - random); null when undefined
-``reward_mse``          the paper's MSE of the inferred reward on held-out expert transitions
-``reward_pearson``      its Pearson correlation with the true reward there
-``epic_distance``       EPIC distance to the true reward (null: no reward, or not asked)
-``action_agreement``    share of held-out expert states where the policy takes the expert's
-                        action (greedy ``act`` with a fixed generator)
-``feature_gap``         || mu_E - mu_pi ||, discounted feature expectations (gamma 0.99)
-``behaviour``           fruit colour shares or lane occupancy, agent and expert, and the TV
-                        distance between them
-======================  ========================================================================
+================================  ===============================================================
+``reoptimised_value_difference``  the learner's ceiling minus the true return of the fixed
+                                  re-optimising learner (:mod:`basis_bench.reoptimise`) planning
+                                  on the agent's inferred reward, mean over the evaluation
+                                  episodes (lower is better; null without a reward)
+``reoptimised_returns``           that learner's per-episode true returns (``_return``: mean)
+``ceiling_returns``               the learner's on the true reward (``ceiling_return``: mean)
+``reoptimised_normalised_score``  (reoptimised - random) / (ceiling - random); null: undefined
+``imitation_value_difference``    the expert's mean true return minus the agent's own policy's
+                                  (the agent's imitation of the expert; lower is better)
+``agent_return(s)``               the agent policy's true returns (mean, per episode)
+``expert_return(s)``              the expert's on the same episodes (``random_return``: the
+                                  uniform random policy's mean)
+``normalised_score``              (agent - random) / (expert - random); null when undefined
+``epic_distance``                 EPIC distance of the inferred reward to the true one on the
+                                  coverage set (0 equivalent up to scaling and shaping, 0.707
+                                  uncorrelated; null: no reward, or EPIC off)
+``reward_pearson``                Pearson correlation with the true reward there
+``reward_affine_mse``             MSE after the best positive affine fit, over var(true): 0
+                                  perfect, 1 no better than a constant
+``reward_mse_raw``                the paper's raw reward MSE there (scale-dependent)
+``reward_scores``                 every field of :class:`~basis_bench.metrics.RewardScores`
+``action_agreement``              share of held-out expert states where the policy takes the
+                                  expert's action (greedy ``act`` with a fixed generator)
+``feature_gap``                   || mu_E - mu_pi ||, discounted feature expectations (gamma 0.99)
+``behaviour``                     fruit colour shares or lane occupancy, agent and expert, and
+                                  the TV distance between them
+================================  ===============================================================
 
-Reward metrics are null for agents without a reward (``has_reward = False``).
+Reward metrics are null for agents without a reward (``has_reward = False``). An agent whose
+``reward()`` returns NaN, infinite values or not one value per transition fails its cell at
+stage ``reward-check`` (the first coverage transitions), ``reward-scores`` or ``reoptimise``,
+with the message saying what it returned. ``record["reference"]`` carries the reference's
+policy and reward rows (:meth:`~basis_bench.harness.data.Reference.summary`).
 """
 
 from __future__ import annotations
@@ -31,15 +48,18 @@ from pathlib import Path
 
 import numpy as np
 
-from basis_bench.envs import env_card, env_spaces
 from basis_bench.harness.data import (
     GAMMA,
+    REOPTIMISE_MEMO,
+    agent_reward_function,
     demo_dataset_id,
     expert_demonstration_source,
     load_reference,
+    memoised_reward,
     rollouts,
+    score_reward,
 )
-from basis_bench.harness.records import provenance, settings_sha256
+from basis_bench.harness.records import RECORD_FORMAT, provenance, settings_sha256
 from basis_bench.harness.spec import Cell, SweepSpec, budgets_to_dict
 from basis_bench.io import sha256_arrays
 
@@ -63,57 +83,72 @@ class Paths:
         return {"sweep_dir": str(self.sweep_dir), "root": str(self.root)}
 
 
-def _reward_metrics(agent, cell: Cell, held: dict, agent_eps, epic: bool) -> dict:
-    from basis_bench.metrics import (
-        epic_distance,
-        episode_transitions,
-        reward_error,
-        true_reward_function,
-    )
+REWARD_CHECK_ROWS = 64
+"""Coverage transitions the inferred reward is checked on before it is scored or planned on."""
 
-    out = {"reward_mse": None, "reward_pearson": None, "epic_distance": None}
+
+def _reward_metrics(agent, cell: Cell, reference, settings: dict, report: Report, stages) -> dict:
+    """Re-optimised value difference and reward scores of ``agent``'s inferred reward (all
+    null without one). ``stages(name)`` names the stage that is running, for a failure."""
+    from basis_bench.metrics import normalised_score
+    from basis_bench.reoptimise import reoptimised_policy
+
+    ceiling = reference.data["policies"]["learner-ceiling"]["returns"]
+    out = {
+        "reoptimised_value_difference": None,
+        "reoptimised_return": None,
+        "reoptimised_returns": None,
+        "reoptimised_normalised_score": None,
+        "ceiling_return": float(np.mean(ceiling)),
+        "ceiling_returns": ceiling,
+        "epic_distance": None,
+        "reward_pearson": None,
+        "reward_affine_mse": None,
+        "reward_mse_raw": None,
+        "reward_scores": None,
+    }
     if not getattr(agent, "has_reward", False):
         return out
-    inferred = agent.reward(held["obs"], held["actions"], held["next_obs"])
-    if inferred is None:
-        return out
-    inferred = np.asarray(inferred, dtype=np.float64).reshape(-1)
-    if len(inferred) != len(held["rewards"]):
-        raise ValueError(
-            f"agent.reward returned {len(inferred)} values for {len(held['rewards'])} transitions"
-        )
-    error = reward_error(inferred, held["rewards"])
+    reward_fn = agent_reward_function(agent)
+    coverage = reference.coverage
+    stages("reward-check")
+    rows = slice(0, min(REWARD_CHECK_ROWS, len(coverage)))
+    reward_fn(coverage.obs[rows], coverage.actions[rows], coverage.next_obs[rows])
+
+    stages("reward-scores")
+    report("reward scores", None)
+    scores = score_reward(reward_fn, coverage, settings, cell.seed)
     out.update(
-        reward_mse=error.mse,
-        reward_pearson=error.pearson,
-        reward_constant_inferred=error.constant_inferred,
-        reward_constant_true=error.constant_true,
+        epic_distance=scores["epic"],
+        reward_pearson=scores["pearson"],
+        reward_affine_mse=scores["affine_mse"],
+        reward_mse_raw=scores["mse"],
+        reward_scores=scores,
     )
-    if epic:
-        obs, actions, next_obs, features = episode_transitions(agent_eps)
-        obs = np.concatenate([held["obs"], obs])
-        actions = np.concatenate([held["actions"], actions])
-        next_obs = np.concatenate([held["next_obs"], next_obs])
-        features = np.concatenate([held["features"], features])
-        if env_card(cell.env_id).reward_features is not None:  # a function of any transition
-            true = true_reward_function(cell.env_id, cell.task)
-            transitions = None
-        else:  # known on logged transitions only
-            true = true_reward_function(cell.env_id, cell.task, logged=(next_obs, features))
-            transitions = (obs, actions, next_obs)
-        n_actions = int(env_spaces(cell.env_id)[1].n)
-        estimate = epic_distance(
-            true,
-            lambda o, a, n: np.asarray(agent.reward(o, a, n), dtype=np.float64).reshape(-1),
-            coverage_states=next_obs,
-            actions=n_actions,
-            gamma=GAMMA,
-            transitions=transitions,
-            n_transitions=256,
-            n_mean_samples=16,
-            seed=cell.seed,
-        )
-        out["epic_distance"] = estimate.distance
+
+    stages("reoptimise")
+    report("re-optimising", 0.0)
+    learner = reoptimised_policy(cell.env_id, memoised_reward(reward_fn, REOPTIMISE_MEMO))
+    rollout = rollouts(
+        cell.env_id,
+        cell.task,
+        learner,
+        cell.seed,
+        len(ceiling),
+        on_episode=lambda i, n: report("re-optimising", i / n),
+        share_env=True,  # the learner plans in copies of the env; it sees only reward_fn
+    )
+    random_returns = reference.data["policies"]["random"]["returns"]
+    try:
+        score = normalised_score(rollout.returns, ceiling, random_returns)
+    except ValueError:
+        score = None
+    out.update(
+        reoptimised_value_difference=float(np.mean(ceiling) - np.mean(rollout.returns)),
+        reoptimised_return=float(np.mean(rollout.returns)),
+        reoptimised_returns=rollout.returns,
+        reoptimised_normalised_score=score,
+    )
     return out
 
 
@@ -182,7 +217,8 @@ def run_cell(
     settings = spec.cell_settings(cell)
     budgets = spec.budgets_for(cell.env_id)
     record: dict = {
-        "format": "basis-bench-result/1",
+        "format": RECORD_FORMAT,
+        "profile": spec.profile,
         "cell_id": cell.cell_id,
         "cell": cell.to_dict(),
         "settings": settings,
@@ -265,6 +301,7 @@ def run_cell(
         t0 = time.perf_counter()
         reference = load_reference(paths.sweep_dir, cell.env_id, cell.task, cell.seed)
         data, held = reference.data, reference.heldout
+        record["reference"] = reference.summary()
         report("evaluating", 0.0)
         rollout = rollouts(
             cell.env_id,
@@ -295,13 +332,19 @@ def run_cell(
             "agent_return": summary.agent_mean,
             "agent_returns": rollout.returns,
             "expert_return": summary.expert_mean,
+            "expert_returns": list(data["expert_returns"]),
             "random_return": summary.random_mean,
-            "value_difference": summary.value_difference,
+            "imitation_value_difference": summary.value_difference,
             "normalised_score": score,
             "action_agreement": agreement,
         }
-        report("reward metrics", None)
-        metrics.update(_reward_metrics(agent, cell, held, rollout.episodes, spec.epic))
+
+        def stages(name: str) -> None:
+            nonlocal stage
+            stage = name
+
+        metrics.update(_reward_metrics(agent, cell, reference, settings, report, stages))
+        stage = "evaluate"
         metrics.update(_behaviour_metrics(cell, data, rollout))
         record["timing"]["eval_s"] = time.perf_counter() - t0
         record["metrics"] = metrics

@@ -26,6 +26,36 @@ a sweep and a config for every cell of an agent. Read each one's own leaderboard
 it): a leaderboard over both folders would pool IQ-Learn's offline and online records into one
 row.
 
+**Reference and reward-score settings** (every record holds them in its ``settings``, so records
+of different settings never mix). Each (env, task, seed) has one reference
+(:mod:`basis_bench.harness.data`): a coverage set of transitions on which every reward is
+scored, the copy-the-prior row (each candidate pre-training expert replayed on the test task's
+evaluation episodes, the best by mean) and the learner's true-reward ceiling (the
+re-optimising learner of :mod:`basis_bench.reoptimise` planning on the true reward, on the
+evaluation episodes). Their cost is expert episodes, about 0.1 s each on Fruit but 2-10 s on the
+driving envs (the experts and the learner search ahead in the simulator):
+
+==================  ================  ==================  ===============  ================
+profile             coverage          coverage sources    copy-the-prior   EPIC transitions
+                    episodes/source                       candidates
+==================  ================  ==================  ===============  ================
+smoke               1                 expert/test,        train/0          128
+                                      expert/train/0,
+                                      random
+quick               4                 all (Fruit: 5)      all (3)          512
+paper               4                 all (driving: 12)   all (10)         2048
+fruit-5seed(-o.)    4                 all                 all              2048
+==================  ================  ==================  ===============  ================
+
+``smoke`` keeps CI cheap on the driving envs: three sources instead of twelve (the test expert,
+one pre-training expert, the random policy), so its coverage set is one driving episode of each
+(~20 s per driving env), and one candidate prior; its reference rows re-optimise only the
+``constant`` and ``true`` rewards. Every other profile uses the documented full mixture, every
+pre-training expert as a copy-the-prior candidate, and re-optimises every reference reward row
+the learner can plan on (on the driving envs, whose true rewards are known on logged states
+only: ``constant``, ``random-network`` and ``true``). The coverage episodes of a pre-training
+expert are the first episodes of its copy-the-prior rollouts, so the two share their cost.
+
 A profile's agent list names agents that may not be registered yet (the baselines); a profile
 skips those with a note, while an agent named on the command line must resolve.
 """
@@ -71,6 +101,16 @@ class Profile:
     print_leaderboard: bool = False
     agent_configs: Mapping[str, Mapping] = field(default_factory=dict)
     """Per-agent config overrides (agent -> {field: value}), the same for every cell."""
+    coverage_episodes: int = 4
+    """Eval-stream episodes of each coverage source, per (env, task, seed)."""
+    coverage_sources: tuple[str, ...] | None = None
+    """The coverage sources; ``None``: the full mixture."""
+    prior_tasks: tuple[str, ...] | None = None
+    """The copy-the-prior candidates; ``None``: every pre-training task."""
+    epic_transitions: int | None = 1024
+    """Coverage transitions in EPIC's Pearson step (seeded; the same rows for every reward)."""
+    reference_reoptimise: tuple[str, ...] | None = None
+    """Reference reward rows to re-optimise; ``None``: every row the learner can plan on."""
 
     def budgets_for(self, env_id: str) -> Budgets:
         """This profile's budgets on ``env_id``: the env card's for the profile's name (its
@@ -90,7 +130,12 @@ PROFILES: Mapping[str, Profile] = MappingProxyType(
             seeds=(0,),
             eval_episodes=1,
             heldout_episodes=1,
-            epic=False,
+            epic=True,
+            coverage_episodes=1,
+            coverage_sources=("expert/test", "expert/train/0", "random"),
+            prior_tasks=("train/0",),
+            epic_transitions=128,
+            reference_reoptimise=("constant", "true"),
             # mt-irl's cost is demonstrations of every pre-training task: a few, not 10k each.
             agent_configs={"mt-irl": {"pretrain_demo_transitions": 30}},
         ),
@@ -104,6 +149,7 @@ PROFILES: Mapping[str, Profile] = MappingProxyType(
             eval_episodes=5,
             heldout_episodes=2,
             epic=True,
+            epic_transitions=512,
             print_leaderboard=True,
         ),
         "paper": Profile(
@@ -116,6 +162,7 @@ PROFILES: Mapping[str, Profile] = MappingProxyType(
             eval_episodes=20,
             heldout_episodes=10,
             epic=True,
+            epic_transitions=2048,
             print_leaderboard=True,
         ),
         "fruit-5seed": Profile(
@@ -128,6 +175,7 @@ PROFILES: Mapping[str, Profile] = MappingProxyType(
             eval_episodes=20,
             heldout_episodes=10,
             epic=True,
+            epic_transitions=2048,
             print_leaderboard=True,
             agent_configs={"iq-learn": {"online": False}},
         ),
@@ -141,6 +189,7 @@ PROFILES: Mapping[str, Profile] = MappingProxyType(
             eval_episodes=20,
             heldout_episodes=10,
             epic=True,
+            epic_transitions=2048,
             print_leaderboard=True,
             agent_configs={"iq-learn": {"online": True}},
         ),

@@ -4,7 +4,9 @@ A sweep folder holds::
 
     manifest.json                  the sweep's spec and cells (written before any cell runs)
     cells/<env>/<cell id>.json     one record per cell
-    references/...                 expert and random returns per (env, task, seed)
+    references/...                 per (env, task, seed): the reference policy rows (expert,
+                                   random, copy-the-prior, learner ceiling), the coverage set
+                                   and the reference reward rows (basis_bench.harness.data)
 
 and its parent, the results root, the ``datasets/`` and ``cache/`` (demonstration datasets and
 pre-trained states) that its sweeps share (see :class:`~basis_bench.harness.evaluate.Paths`).
@@ -12,12 +14,18 @@ pre-trained states) that its sweeps share (see :class:`~basis_bench.harness.eval
 A record (``format`` :data:`RECORD_FORMAT`) is::
 
     {
-      "format": "basis-bench-result/1",
+      "format": "basis-bench-result/2",
       "cell_id": "basis--BasisFruit-v1--test--n100--s0",
       "cell": {"agent", "env_id", "task", "n_demos", "seed"},
-      "settings": {...}, "settings_sha256": "...",   # budgets, eval sizes, agent config overrides
+      "profile": "quick" | null,                     # the sweep's profile (a label)
+      "settings": {...}, "settings_sha256": "...",   # budgets, eval sizes, agent config overrides,
+                                                     # coverage, copy-the-prior candidates,
+                                                     # learner, reward-score settings
       "status": "ok" | "failed",
       "metrics": {...} | null,                       # see basis_bench.harness.evaluate
+      "reference": {...},                            # once evaluated: the reference's policy
+                                                     # and reward rows, coverage sha256
+                                                     # (harness.data.Reference.summary)
       "error": null | {"type", "message", "traceback", "stage"},
       "budgets": {"pretrain_env_steps", "irl_env_steps", "irl_gradient_steps"},
       "budgets_used": {"pretrain_env_steps", "irl_env_steps"},
@@ -28,6 +36,13 @@ A record (``format`` :data:`RECORD_FORMAT`) is::
       "pretrain": {"cached", "state_file", "demonstrations_used"},   # once pre-training ran
       "provenance": {"package_versions", "git_revision", "python", "platform", "created"}
     }
+
+**Formats.** ``basis-bench-result/2`` (issue 13) renamed ``value_difference`` to
+``imitation_value_difference``, added the re-optimised value difference and moved the reward
+scores from held-out expert transitions to the reference's coverage set (``reward_mse`` became
+``reward_mse_raw``). A ``basis-bench-result/1`` record is refused with a message saying so
+(:data:`OLD_FORMATS`): its numbers do not mean the same, so it is neither read by the
+leaderboard nor valid; ``basis-bench run`` redoes its cell.
 
 Records are written with :func:`basis_bench.io.atomic_write_json`: a reader sees the old file or
 the new one, never half of one. A killed sweep leaves at most stray ``.*.tmp`` files, which
@@ -52,8 +67,10 @@ from basis_bench.provenance import package_versions
 
 __all__ = [
     "MANIFEST_FORMAT",
+    "OLD_FORMATS",
     "RECORD_FORMAT",
     "RecordError",
+    "RecordFormatError",
     "check_record",
     "git_revision",
     "provenance",
@@ -63,7 +80,12 @@ __all__ = [
     "settings_sha256",
 ]
 
-RECORD_FORMAT = "basis-bench-result/1"
+RECORD_FORMAT = "basis-bench-result/2"
+OLD_FORMATS = {
+    "basis-bench-result/1": "an older record format (before issue 13: value_difference of the "
+    "agent's own policy, reward metrics on held-out expert transitions), whose numbers are not "
+    "comparable with basis-bench-result/2; rerun the sweep (basis-bench run redoes the cell)",
+}
 MANIFEST_FORMAT = "basis-bench-sweep/1"
 CELLS_DIR = "cells"
 
@@ -82,11 +104,30 @@ REQUIRED = {
     "provenance": dict,
 }
 PROVENANCE_FIELDS = ("package_versions", "git_revision", "python", "platform", "created")
-OK_METRICS = ("agent_return", "expert_return", "random_return", "value_difference")
+OK_METRICS = (
+    "agent_return",
+    "expert_return",
+    "random_return",
+    "imitation_value_difference",
+    "ceiling_return",
+)
+REWARD_METRICS = (
+    "reoptimised_value_difference",
+    "epic_distance",
+    "reward_pearson",
+    "reward_affine_mse",
+    "reward_mse_raw",
+)
+"""Numbers in an ok record of an agent with a reward, ``None`` without one (EPIC: ``None`` too
+where the sweep turned it off)."""
 
 
 class RecordError(JSONFileError):
     """A result file is missing, unreadable or does not follow the schema."""
+
+
+class RecordFormatError(RecordError):
+    """A result file of an older record format (:data:`OLD_FORMATS`)."""
 
 
 def read_json(path: str | os.PathLike) -> dict:
@@ -147,6 +188,10 @@ def provenance() -> dict:
 
 def check_record(data: dict, *, where: str = "record") -> dict:
     """Raise :class:`RecordError` unless ``data`` follows the record schema."""
+    if data.get("format") in OLD_FORMATS:
+        raise RecordFormatError(
+            f"{where}: format {data['format']!r} is {OLD_FORMATS[data['format']]}"
+        )
     if data.get("format") != RECORD_FORMAT:
         raise RecordError(f"{where}: format {data.get('format')!r}, expected {RECORD_FORMAT!r}")
     for key, kind in REQUIRED.items():
@@ -169,9 +214,23 @@ def check_record(data: dict, *, where: str = "record") -> dict:
         metrics = data.get("metrics")
         if not isinstance(metrics, dict):
             raise RecordError(f"{where}: an ok record needs metrics")
-        absent = [m for m in OK_METRICS if not isinstance(metrics.get(m), int | float)]
+        absent = [m for m in OK_METRICS if not _number(metrics.get(m))]
         if absent:
             raise RecordError(f"{where}: metrics lack {', '.join(absent)}")
+        has_reward = bool(data["agent"].get("has_reward"))
+        for name in REWARD_METRICS:
+            value = metrics.get(name, "absent")
+            allowed_none = not has_reward or (name == "epic_distance" and not _epic(data))
+            if not (_number(value) or (value is None and allowed_none)):
+                raise RecordError(
+                    f"{where}: metric {name} is {value!r}; an agent "
+                    f"{'with' if has_reward else 'without'} a reward needs "
+                    f"{'a number' if has_reward else 'null'}"
+                )
+            if not has_reward and value is not None:
+                raise RecordError(f"{where}: metric {name} of an agent without a reward is set")
+        if not isinstance(data.get("reference"), dict):
+            raise RecordError(f"{where}: an ok record needs its reference summary")
         if not isinstance(data["dataset"], dict) or not data["dataset"].get("data_sha256"):
             raise RecordError(f"{where}: an ok record needs its dataset's data_sha256")
     elif data["status"] == "failed":
@@ -181,6 +240,14 @@ def check_record(data: dict, *, where: str = "record") -> dict:
     else:
         raise RecordError(f"{where}: status {data['status']!r} is not 'ok' or 'failed'")
     return data
+
+
+def _number(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _epic(data: dict) -> bool:
+    return bool((data["settings"].get("reward_scores") or {}).get("epic", True))
 
 
 def read_record(path: str | os.PathLike) -> dict:

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 from basis_bench.budgets import Budgets
 from basis_bench.envs import env_card, env_ids, task_space
+from basis_bench.metrics.coverage import RANDOM_SOURCE, expert_source
 
 __all__ = [
     "MAX_DEMONSTRATIONS",
@@ -28,6 +29,11 @@ __all__ = [
     "budgets_from_dict",
     "budgets_to_dict",
     "check_budgets",
+    "plannable_rows",
+    "reference_reward_rows",
+    "resolve_coverage_sources",
+    "resolve_prior_tasks",
+    "resolve_reoptimise_rows",
     "slug",
 ]
 
@@ -134,6 +140,20 @@ class SweepSpec:
         agent_configs: per-agent config overrides (agent -> {field: value}).
         epic: compute the EPIC distance (sample-based; a few seconds per cell).
         profile: the profile the spec came from (a label; ``None`` for a custom sweep).
+        coverage_episodes: eval-stream episodes of every coverage source (the reward scores'
+            fixed transition set, :mod:`basis_bench.metrics.coverage`), per (env, task, seed).
+        coverage_sources: the coverage sources (``"expert/test"``, ``"expert/train/k"``,
+            ``"random"``); ``None``: the documented mixture (the test expert, every pre-training
+            task's expert and the random policy).
+        prior_tasks: the pre-training tasks whose experts compete for the copy-the-prior
+            reference row (each replayed on the test task; the best by mean return);
+            ``None``: every pre-training task.
+        epic_transitions: coverage transitions in EPIC's Pearson step (seeded by the run seed,
+            the same rows for every agent and reference row); ``None``: all of them.
+        reference_reoptimise: the reference reward rows whose re-optimised value difference the
+            reference measures (``None``: every row the learner can plan on: on envs whose true
+            reward is a function of transitions every row, else ``constant``,
+            ``random-network`` and ``true``, the latter being the learner's ceiling itself).
     """
 
     agents: tuple[str, ...]
@@ -146,6 +166,11 @@ class SweepSpec:
     agent_configs: Mapping[str, Mapping] = field(default_factory=dict)
     epic: bool = True
     profile: str | None = None
+    coverage_episodes: int = 4
+    coverage_sources: tuple[str, ...] | None = None
+    prior_tasks: tuple[str, ...] | None = None
+    epic_transitions: int | None = 1024
+    reference_reoptimise: tuple[str, ...] | None = None
 
     def budgets_for(self, env_id: str) -> Budgets:
         return self.budgets.get(env_id) or env_card(env_id).budgets_for("paper")
@@ -173,6 +198,11 @@ class SweepSpec:
             "agent_configs": {k: dict(v) for k, v in sorted(self.agent_configs.items())},
             "epic": self.epic,
             "demo_unit": "transitions",
+            "coverage_episodes": self.coverage_episodes,
+            "coverage_sources": _listed(self.coverage_sources),
+            "prior_tasks": _listed(self.prior_tasks),
+            "epic_transitions": self.epic_transitions,
+            "reference_reoptimise": _listed(self.reference_reoptimise),
         }
 
     @classmethod
@@ -188,13 +218,46 @@ class SweepSpec:
             agent_configs={k: dict(v) for k, v in data.get("agent_configs", {}).items()},
             epic=bool(data.get("epic", True)),
             profile=data.get("profile"),
+            coverage_episodes=int(data.get("coverage_episodes", 4)),
+            coverage_sources=_tupled(data.get("coverage_sources")),
+            prior_tasks=_tupled(data.get("prior_tasks")),
+            epic_transitions=data.get("epic_transitions", 1024),
+            reference_reoptimise=_tupled(data.get("reference_reoptimise")),
         )
+
+    def reference_settings(self, env_id: str, task: str = TEST_TASK) -> dict:
+        """Everything the reference of (``env_id``, ``task``, a seed) depends on: its evaluation
+        sizes, the demonstrator, the coverage set, the copy-the-prior candidates, the
+        re-optimising learner and the reward scores' EPIC settings, names resolved for this env
+        (so records and references of different coverage never mix)."""
+        from basis_bench.harness.data import expert_description, learner_description
+
+        return {
+            "eval_episodes": self.eval_episodes,
+            "heldout_episodes": self.heldout_episodes,
+            "expert": expert_description(env_id),
+            "coverage": {
+                "episodes_per_source": self.coverage_episodes,
+                "sources": list(resolve_coverage_sources(env_id, task, self.coverage_sources)),
+            },
+            "prior_tasks": list(resolve_prior_tasks(env_id, self.prior_tasks)),
+            "learner": learner_description(env_id),
+            "reward_scores": {
+                "epic": self.epic,
+                "epic_transitions": self.epic_transitions,
+                "n_mean_samples": EPIC_MEAN_SAMPLES,
+            },
+            "reference_reoptimise": list(
+                resolve_reoptimise_rows(env_id, self.reference_reoptimise)
+            ),
+        }
 
     def cell_settings(self, cell: Cell) -> dict:
         """Everything a cell's result depends on besides the cell itself (the task's definition
         and the demonstrator included, so a record made before either changed is stale)."""
         from basis_bench.harness.data import expert_description
 
+        reference = self.reference_settings(cell.env_id, cell.task)
         return {
             "task": task_space(cell.env_id).task(cell.task).to_dict(),
             "expert": expert_description(cell.env_id),
@@ -204,6 +267,11 @@ class SweepSpec:
             "agent_config": dict(self.agent_configs.get(cell.agent, {})),
             "epic": self.epic,
             "demo_unit": "transitions",
+            "coverage": reference["coverage"],
+            "prior_tasks": reference["prior_tasks"],
+            "learner": reference["learner"],
+            "reward_scores": reference["reward_scores"],
+            "reference_reoptimise": reference["reference_reoptimise"],
         }
 
     def digest(self) -> str:
@@ -242,14 +310,102 @@ class SweepSpec:
         for name, value in (
             ("eval_episodes", self.eval_episodes),
             ("heldout_episodes", self.heldout_episodes),
+            ("coverage_episodes", self.coverage_episodes),
         ):
             if not _is_int(value) or value < 1:
                 raise SweepError(f"{name} must be a positive integer, got {value!r}")
+        if self.epic_transitions is not None and (
+            not _is_int(self.epic_transitions) or self.epic_transitions < 2
+        ):
+            raise SweepError(
+                f"epic_transitions must be None or an integer >= 2, got {self.epic_transitions!r}"
+            )
+        for env_id in self.envs:
+            try:
+                resolve_coverage_sources(env_id, TEST_TASK, self.coverage_sources)
+                resolve_prior_tasks(env_id, self.prior_tasks)
+                resolve_reoptimise_rows(env_id, self.reference_reoptimise)
+            except ValueError as error:
+                raise SweepError(f"{env_id}: {error}") from error
         for env_id in self.envs:
             check_budgets(env_id, self.budgets_for(env_id))
         stray = sorted(set(self.budgets) - set(env_ids()))
         if stray:
             raise SweepError(f"budgets given for unknown env(s) {stray}")
+
+
+EPIC_MEAN_SAMPLES = 16
+"""EPIC's state pairs for the canonicalisation's expectations (``reward_scores``)."""
+
+
+def _listed(values) -> list | None:
+    return None if values is None else list(values)
+
+
+def _tupled(values) -> tuple | None:
+    return None if values is None else tuple(str(v) for v in values)
+
+
+def _names(values, valid: Sequence[str], what: str) -> tuple[str, ...]:
+    values = tuple(values)
+    if not values:
+        raise ValueError(f"no {what} given (None means all of them)")
+    unknown = [v for v in values if v not in valid]
+    if unknown:
+        raise ValueError(f"unknown {what} {unknown}; valid: {', '.join(valid)}")
+    if len(set(values)) != len(values):
+        raise ValueError(f"duplicated {what}: {list(values)}")
+    return values
+
+
+def resolve_coverage_sources(
+    env_id: str, task: str = TEST_TASK, sources: Sequence[str] | None = None
+) -> tuple[str, ...]:
+    """The coverage sources of ``env_id``'s ``task`` in stacking order: the scored task's expert
+    ``expert/<task>``, each pre-training task's ``expert/train/k``, ``random``; ``sources``
+    picks a subset (kept in that order). Raises ``ValueError`` for an unknown name."""
+    space = task_space(env_id)
+    name = space.task(task).name
+    every = (expert_source(name), *(expert_source(t.name) for t in space.train), RANDOM_SOURCE)
+    if sources is None:
+        return every
+    chosen = set(_names(sources, every, "coverage sources"))
+    return tuple(s for s in every if s in chosen)
+
+
+def resolve_prior_tasks(env_id: str, tasks: Sequence[str] | None = None) -> tuple[str, ...]:
+    """The pre-training tasks whose experts compete for the copy-the-prior row (all of them for
+    ``None``), in suite order."""
+    every = tuple(t.name for t in task_space(env_id).train)
+    if tasks is None:
+        return every
+    chosen = set(_names(tasks, every, "pre-training tasks"))
+    return tuple(t for t in every if t in chosen)
+
+
+def reference_reward_rows(env_id: str) -> tuple[str, ...]:
+    """The names of :func:`~basis_bench.metrics.reference_rewards`' rows, in its order."""
+    train = tuple(t.name for t in task_space(env_id).train)
+    return ("constant", "true", *train, "equal-weight", "random-network")
+
+
+def plannable_rows(env_id: str) -> tuple[str, ...]:
+    """The reference reward rows the re-optimising learner can plan on: every row where the
+    true reward is a function of any transition (the card names a batched features function),
+    else the rows that are (``constant``, ``random-network``) and ``true`` (the ceiling)."""
+    rows = reference_reward_rows(env_id)
+    if env_card(env_id).reward_features is not None:
+        return rows
+    return ("constant", "true", "random-network")
+
+
+def resolve_reoptimise_rows(env_id: str, rows: Sequence[str] | None = None) -> tuple[str, ...]:
+    """The reference reward rows to re-optimise (all plannable ones for ``None``), in order."""
+    every = plannable_rows(env_id)
+    if rows is None:
+        return every
+    chosen = set(_names(rows, every, "re-optimisable reference rows"))
+    return tuple(r for r in every if r in chosen)
 
 
 def parse_list(text: str | Sequence[str], kind=str) -> tuple:

@@ -35,6 +35,7 @@ from basis_bench.harness.records import (
     CELLS_DIR,
     MANIFEST_FORMAT,
     RecordError,
+    RecordFormatError,
     read_json,
     read_record,
     record_path,
@@ -85,7 +86,8 @@ def check_experts(envs) -> None:
 
 def plan_sweep(spec: SweepSpec, sweep_dir: Path, *, check: bool = True) -> tuple[list, list]:
     """Check the spec and sort its cells into ``(to_do, done)``; ``to_do`` holds
-    ``(cell, reason)`` with reason ``missing``, ``corrupted``, ``stale`` or ``failed``."""
+    ``(cell, reason)`` with reason ``missing``, ``corrupted``, ``older format``, ``stale`` or
+    ``failed``."""
     if check:
         spec.check()
         for agent in spec.agents:
@@ -97,6 +99,13 @@ def plan_sweep(spec: SweepSpec, sweep_dir: Path, *, check: bool = True) -> tuple
             old = read_json(manifest_path)
         except RecordError as error:
             raise SweepError(f"{manifest_path} is unreadable ({error}); remove it") from error
+        if "coverage_episodes" not in (old.get("spec") or {"coverage_episodes": None}):
+            raise SweepError(
+                f"{sweep_dir} holds a sweep of an older basis-bench (its manifest.json has no "
+                "coverage settings: records of format basis-bench-result/1, whose value "
+                "difference and reward metrics mean something else); give another --results "
+                "folder or remove it"
+            )
         if old.get("spec") != spec.to_dict():
             raise SweepError(
                 f"{sweep_dir} holds another sweep (its manifest.json has other settings); "
@@ -110,6 +119,9 @@ def plan_sweep(spec: SweepSpec, sweep_dir: Path, *, check: bool = True) -> tuple
             continue
         try:
             record = read_record(path)
+        except RecordFormatError:
+            to_do.append((cell, "older format"))
+            continue
         except RecordError:
             to_do.append((cell, "corrupted"))
             continue
@@ -138,8 +150,18 @@ def prepare(spec: SweepSpec, paths: Paths, cells, console: Console | None = None
             if status is not None:
                 status.update(f"demonstrations and references: {env_id} {task} seed {seed}")
             ensure_dataset(env_id, task, seed, n, paths.datasets)
+
+            def report(message, env_id=env_id, task=task, seed=seed):
+                if status is not None:
+                    status.update(f"reference {env_id} {task} seed {seed}: {message}")
+
             ensure_reference(
-                paths.sweep_dir, env_id, task, seed, spec.eval_episodes, spec.heldout_episodes
+                paths.sweep_dir,
+                env_id,
+                task,
+                seed,
+                spec.reference_settings(env_id, task),
+                report=report,
             )
     finally:
         if status is not None:

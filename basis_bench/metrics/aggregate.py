@@ -12,6 +12,13 @@ column (Agarwal et al.'s stratification by task), recomputes the statistic on th
 matrix, and the interval is the ``(1 - c) / 2`` and ``(1 + c) / 2`` quantiles of the
 ``n_resamples`` statistics (default 2000, confidence ``c = 0.95``). Resampling is written here
 (no scipy needed) and is deterministic given ``seed``.
+
+**Hierarchical bootstrap** (:func:`hierarchical_bootstrap_ci`): where each seed has several
+evaluation episodes, the variation between episodes is part of the uncertainty too. Each
+resample draws the seeds with replacement, then, within each drawn seed, its episodes with
+replacement, and recomputes the mean over seeds of the per-seed means; with 3 seeds an interval
+over seeds alone has only 10 distinct resamples and can be much narrower than the episodes'
+spread warrants.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ __all__ = [
     "DEFAULT_RESAMPLES",
     "Interval",
     "MeanStd",
+    "hierarchical_bootstrap_ci",
     "interquartile_mean",
     "iqm_confidence_interval",
     "mean_std",
@@ -210,3 +218,51 @@ def probability_of_improvement_ci(
         )
     low, high = _percentile_interval(stats, confidence)
     return Interval(float(_improvement(a, b)), low, high, confidence, n_resamples)
+
+
+# ====================================================================== hierarchical bootstrap
+def hierarchical_bootstrap_ci(
+    groups,
+    *,
+    n_resamples: int = DEFAULT_RESAMPLES,
+    confidence: float = 0.95,
+    seed: int | np.random.Generator = 0,
+) -> Interval:
+    """Mean of group means with a two-level (hierarchical) percentile bootstrap interval.
+
+    ``groups`` are the seeds, each a 1-D array of its values (e.g. per-episode value
+    differences; lengths may differ). The estimate is ``mean_s mean_i x[s][i]``, the mean over
+    seeds of each seed's mean. Each resample draws ``S`` seeds with replacement from the ``S``
+    given, then, independently for each drawn seed, as many values as it has with replacement
+    from its own values, and recomputes the estimate; the interval is the ``(1 - c) / 2`` and
+    ``(1 + c) / 2`` quantiles of the resampled estimates. Groups of one value each reduce it to
+    the ordinary bootstrap of the mean over seeds; a single group to the bootstrap over its
+    values. The same ``seed`` gives the same interval.
+    """
+    arrays = [finite_vector(g, f"groups[{i}]") for i, g in enumerate(groups)]
+    if not arrays:
+        raise ValueError("groups is empty: give at least one group of values")
+    n_resamples = check_positive_int(n_resamples, "n_resamples")
+    confidence = check_confidence(confidence)
+    rng = rng_from(seed)
+    sizes = np.array([a.size for a in arrays])
+    width, count = int(sizes.max()), len(arrays)
+    padded = np.zeros((count, width))
+    for i, array in enumerate(arrays):
+        padded[i, : array.size] = array
+    stats = np.empty(n_resamples)
+    per_chunk = max(1, _MAX_ELEMENTS // (count * width))
+    for start in range(0, n_resamples, per_chunk):
+        m = min(per_chunk, n_resamples - start)
+        chosen = rng.integers(0, count, size=(m, count))
+        n_chosen = sizes[chosen][..., None]
+        inner = np.floor(rng.random((m, count, width)) * n_chosen).astype(np.int64)
+        values = padded[chosen[..., None], inner]
+        valid = np.arange(width) < n_chosen
+        means = np.where(valid, values, 0.0).sum(axis=-1) / n_chosen[..., 0]
+        stats[start : start + m] = means.mean(axis=-1)
+    low, high = _percentile_interval(stats, confidence)
+    estimate = float(np.mean([a.mean() for a in arrays]))
+    return Interval(
+        estimate, low, high, confidence, n_resamples, method="hierarchical percentile bootstrap"
+    )
