@@ -1,0 +1,319 @@
+"""Re-optimisation: one fixed learner per env that turns a reward function into a policy.
+
+The paper's value difference is the sub-optimality of *a policy trained to optimise the inferred
+reward*. :func:`reoptimised_policy` is that training, the same for every agent: give it an
+agent's ``reward(obs, actions, next_obs)`` and it returns a policy that plans on that reward; its
+true return on evaluation episodes, against the same learner given the env's true reward (the
+learner's own ceiling), is the score.
+
+* **Fruit** (``trunk == "grid"``): :class:`FruitLearner` re-plans every step by value iteration
+  over the agent's poses ``(x, y, direction)`` on the current layout, the reward evaluated in one
+  batch on every ``(pose, action)``. A pick-up ends the plan, as in the expert's planner
+  (:mod:`basis_bench.experts.fruit_planner`), whose Q-values it reproduces on the true reward.
+* **Driving** (``trunk == "kinematics"``): :class:`DrivingLearner` looks ahead in copies of the
+  simulator: each first action, then each second action, then IDLE, ``DRIVING_DEPTH`` steps in
+  all, scored by the reward on the observations the copies produce.
+
+Both act greedily, ties (within ``TIE_RTOL`` of the reward's spread) broken uniformly with the
+episode's generator, so a constant reward gives the uniform random policy, and an affine
+transform ``a * r + b`` (``a > 0``) of the reward gives the same actions.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from basis_bench.envs import env_card
+from basis_bench.envs.fruit import (
+    AGENT_CELL,
+    AGENT_COLOUR,
+    DIRECTION_STEPS,
+    EMPTY_CELL,
+    FORWARD,
+    FRUIT_CELL,
+    PICKUP,
+    TURN_LEFT,
+    TURN_RIGHT,
+)
+from basis_bench.experts.fruit_planner import PLANNER_GAMMA
+from basis_bench.metrics.reward import RewardFn
+from basis_bench.metrics.true_reward import true_reward_function
+
+__all__ = [
+    "DrivingLearner",
+    "FruitLearner",
+    "RewardFn",
+    "evaluate_reward",
+    "greedy_action",
+    "reoptimised_policy",
+    "tie_tolerance",
+]
+
+TIE_RTOL = 1e-6
+"""Q-values within ``TIE_RTOL * spread`` of the best tie, ``spread = max |r - median(r)|`` over
+the rewards a decision evaluated."""
+
+CONSTANT_RTOL = 1e-6
+"""A reward whose spread is at most ``CONSTANT_RTOL * max |r|`` (float32 noise) is constant:
+every action ties."""
+
+DRIVING_GAMMA = 0.9
+"""The driving lookahead's discount (the driving experts' and agents')."""
+DRIVING_DEPTH = 5
+"""Steps each driving rollout looks ahead (decisions at 1 Hz: 5 s)."""
+DRIVING_BRANCH = 2
+"""Leading steps over which the driving lookahead tries every action (then IDLE)."""
+IDLE = 1
+"""The driving envs' IDLE action, the rollouts' continuation."""
+
+
+def reoptimised_policy(
+    env_id: str, reward_fn: RewardFn | None = None, *, true_reward: bool = False
+):
+    """The env's learner, planning on ``reward_fn`` (or on the env's true reward).
+
+    Arguments:
+        env_id: a basis-bench env id; its card's ``network.trunk`` picks the learner.
+        reward_fn: ``reward_fn(obs, actions, next_obs) -> (N,)`` on plain observations.
+        true_reward: plan on the true reward of the episode's env (the learner's ceiling);
+            ``reward_fn=None`` means the same.
+
+    Returns:
+        a policy with ``act(obs, rng) -> int`` and ``start_episode(env)``, which must be called
+        after each reset (:func:`~basis_bench.demos.collect_episodes` does).
+    """
+    learners = {"grid": FruitLearner, "kinematics": DrivingLearner}
+    trunk = env_card(env_id).network.trunk
+    if trunk not in learners:
+        raise ValueError(f"no re-optimising learner for {env_id} (trunk {trunk!r})")
+    return learners[trunk](env_id, None if true_reward else reward_fn)
+
+
+# ---------------------------------------------------------------------- rewards and acting
+def evaluate_reward(reward_fn: RewardFn, obs, actions, next_obs) -> np.ndarray:
+    """``reward_fn`` on one batch, as float64 ``(N,)``, checked."""
+    rewards = np.asarray(reward_fn(obs, actions, next_obs), dtype=np.float64).reshape(-1)
+    if len(rewards) != len(actions):
+        raise ValueError(f"reward_fn returned {len(rewards)} values for {len(actions)} transitions")
+    if not np.all(np.isfinite(rewards)):
+        raise ValueError("reward_fn returned a non-finite reward")
+    return rewards
+
+
+def tie_tolerance(rewards: np.ndarray) -> float:
+    """How close to the best a Q-value must be to tie, for Q-values planned on ``rewards``:
+    ``TIE_RTOL`` of their spread, or ``inf`` (all tie) for a constant reward."""
+    rewards = np.asarray(rewards, dtype=np.float64)
+    spread = float(np.max(np.abs(rewards - np.median(rewards))))
+    if spread <= CONSTANT_RTOL * float(np.max(np.abs(rewards))):
+        return np.inf
+    return TIE_RTOL * spread
+
+
+def greedy_action(q: np.ndarray, tolerance: float, rng: np.random.Generator) -> int:
+    """An action of highest ``q`` (within ``tolerance``), uniformly among ties. One draw from
+    ``rng`` per call, so policies that tie the same way draw the same actions."""
+    best = np.flatnonzero(q >= np.max(q) - tolerance)
+    return int(best[rng.integers(len(best))])
+
+
+# ---------------------------------------------------------------------- Fruit
+class FruitLearner:
+    """Value iteration over the agent's poses on the current Fruit layout, each step.
+
+    For every free cell and direction (a pose) and every action, the observation is the layout
+    with the agent on that pose, and the next observation follows by the deterministic move or
+    turn (walls and fruits block); a pick-up with a fruit in front removes it (the respawn is
+    random and ignored) and ends the plan. The reward of all these transitions is one batch.
+    ``Q(s, a) = r(s, a, s') + gamma V(s')``, ``V = max_a Q``, with ``V = 0`` after a pick-up,
+    on rewards shifted by their median ``m``: a plan that ends is taken to earn a typical step's
+    reward ever after, so a shift of the reward changes no action (``Q`` is reported as
+    ``Q + m / (1 - gamma)``; ``m = 0`` for the true reward). As in the expert planner, picking
+    up the fruit in front of the agent itself is valued with the plan of the layout without it.
+
+    Arguments:
+        env_id: the env (for its true reward).
+        reward_fn: the reward planned on; ``None``: the true reward of the episode's task.
+        gamma: the planning discount, the expert planner's.
+    """
+
+    n_actions = 4
+
+    def __init__(self, env_id: str, reward_fn: RewardFn | None, gamma: float = PLANNER_GAMMA):
+        self.env_id, self.gamma = env_id, gamma
+        self.true_reward = reward_fn is None
+        self.reward_fn = reward_fn
+
+    def start_episode(self, env) -> None:
+        """Read the episode's task, for the true reward."""
+        if self.true_reward:
+            self.reward_fn = true_reward_function(self.env_id, env.unwrapped.task)
+
+    def act(self, obs, rng: np.random.Generator) -> int:
+        q, tolerance = self.plan(obs)
+        return greedy_action(q, tolerance, rng)
+
+    __call__ = act
+
+    def q_values(self, obs) -> np.ndarray:
+        return self.plan(obs)[0]
+
+    def plan(self, obs) -> tuple[np.ndarray, float]:
+        """``(Q(s, .), tie tolerance)`` of the observed grid ``(W, H, 3)``."""
+        if self.reward_fn is None:
+            raise RuntimeError("planning on the true reward: call start_episode(env) first")
+        grid = np.asarray(obs)
+        (x,), (y,) = np.nonzero(grid[..., 0] == AGENT_CELL)
+        direction = int(grid[x, y, 2])
+        layout = grid.copy()
+        layout[x, y] = (EMPTY_CELL, 0, 0)
+        rewards, successors, pose_index = self._transitions(layout)
+        shift = float(np.median(rewards))
+        value = self._value_iteration(rewards - shift, successors)
+        root = pose_index[x, y, direction]
+        following = np.where(successors[root] >= 0, value[successors[root]], 0.0)
+        q = rewards[root] - shift + self.gamma * following
+        fx, fy = np.array([x, y]) + DIRECTION_STEPS[direction]
+        if grid[fx, fy, 0] == FRUIT_CELL:  # the plan after this pick-up: the layout without it
+            layout[fx, fy] = (EMPTY_CELL, 0, 0)
+            after_rewards, after_successors, after_index = self._transitions(layout)
+            after = self._value_iteration(after_rewards - shift, after_successors)
+            q[PICKUP] += self.gamma * after[after_index[x, y, direction]]
+        return q + shift / (1 - self.gamma), tie_tolerance(rewards)
+
+    def _transitions(self, layout: np.ndarray):
+        """Rewards ``(P, 4)`` of every pose and action on ``layout`` (no agent on it), the
+        successor pose of each (``-1``: a pick-up, which ends the plan) and the pose index
+        ``[x, y, direction]`` (``-1`` off the free cells)."""
+        xs, ys = np.nonzero(layout[..., 0] == EMPTY_CELL)
+        n = len(xs)
+        pose_index = np.full((*layout.shape[:2], 4), -1)
+        pose_x, pose_y, pose_d = np.repeat(xs, 4), np.repeat(ys, 4), np.tile(np.arange(4), n)
+        pose_index[pose_x, pose_y, pose_d] = np.arange(4 * n)
+        obs = np.repeat(layout[None], 4 * n, axis=0)
+        obs[np.arange(4 * n), pose_x, pose_y] = np.stack(
+            [np.full(4 * n, AGENT_CELL), np.full(4 * n, AGENT_COLOUR), pose_d], axis=1
+        )
+        front_x = pose_x + DIRECTION_STEPS[pose_d, 0]
+        front_y = pose_y + DIRECTION_STEPS[pose_d, 1]
+        front = layout[front_x, front_y, 0]
+        here = np.arange(4 * n)
+        successors = np.empty((4 * n, self.n_actions), dtype=np.int64)
+        successors[:, TURN_LEFT] = pose_index[pose_x, pose_y, (pose_d - 1) % 4]
+        successors[:, TURN_RIGHT] = pose_index[pose_x, pose_y, (pose_d + 1) % 4]
+        successors[:, FORWARD] = np.where(
+            front == EMPTY_CELL, pose_index[front_x, front_y, pose_d], here
+        )
+        picks = front == FRUIT_CELL
+        successors[:, PICKUP] = np.where(picks, -1, here)
+        next_obs = obs[np.where(successors >= 0, successors, here[:, None])]  # (P, 4, W, H, 3)
+        next_obs[picks, PICKUP, front_x[picks], front_y[picks]] = (EMPTY_CELL, 0, 0)
+        actions = np.tile(np.arange(self.n_actions), 4 * n)
+        rewards = evaluate_reward(
+            self.reward_fn,
+            np.repeat(obs, self.n_actions, axis=0),
+            actions,
+            next_obs.reshape(-1, *layout.shape),
+        ).reshape(4 * n, self.n_actions)
+        return rewards, successors, pose_index
+
+    def _value_iteration(self, rewards: np.ndarray, successors: np.ndarray) -> np.ndarray:
+        """``V`` of every pose; converged to 1e-12 of the rewards' largest magnitude."""
+        value = np.zeros(len(rewards))
+        done = successors < 0
+        scale = float(np.max(np.abs(rewards)))
+        while True:
+            q = rewards + self.gamma * np.where(done, 0.0, value[successors])
+            new = q.max(axis=1)
+            if np.max(np.abs(new - value)) <= 1e-12 * scale:
+                return new
+            value = new
+
+
+# ---------------------------------------------------------------------- driving
+class DrivingLearner:
+    """Lookahead search in copies of the episode's simulator, scored by the reward.
+
+    For every sequence of ``branch`` leading actions, a deep copy of the env steps them and then
+    IDLE, ``depth`` steps in all (fewer at the episode's end); the rollout scores
+    ``sum_k gamma^k r_k`` with ``r_k = reward_fn(o_k, a_k, o_{k+1})`` on the observations the copy
+    produces (all rollouts' transitions in one batch), or the copy's own reward for the true
+    reward. The score of a first action is its best rollout. In the crashed, absorbing state
+    (all-zero observation) no action matters and one is drawn uniformly.
+
+    Arguments:
+        env_id: the env.
+        reward_fn: the reward planned on; ``None``: the copies' true reward.
+        depth, branch, gamma: the search (see the module constants).
+    """
+
+    def __init__(
+        self,
+        env_id: str,
+        reward_fn: RewardFn | None,
+        depth: int = DRIVING_DEPTH,
+        branch: int = DRIVING_BRANCH,
+        gamma: float = DRIVING_GAMMA,
+        continuation: int = IDLE,
+    ):
+        self.env_id, self.reward_fn = env_id, reward_fn
+        self.depth, self.branch, self.gamma = depth, branch, gamma
+        self.continuation = continuation
+        self.env = None
+
+    def start_episode(self, env) -> None:
+        """Plan in copies of ``env``, which has just been reset, until the next episode."""
+        self.env = env.unwrapped
+
+    def act(self, obs, rng: np.random.Generator) -> int:
+        q, tolerance = self.plan(obs)
+        return greedy_action(q, tolerance, rng)
+
+    __call__ = act
+
+    def plan(self, obs) -> tuple[np.ndarray, float]:
+        """``(score of each first action, tie tolerance)``."""
+        if self.env is None:
+            raise RuntimeError("the learner plans in the episode's env: call start_episode(env)")
+        n, obs = self.env.action_space.n, np.asarray(obs)
+        if not np.any(obs):  # crashed: the absorbing state, where no action matters
+            return np.zeros(n), np.inf
+        observations, actions, rewards = self._rollouts(obs)
+        if self.reward_fn is not None:
+            rewards = evaluate_reward(
+                self.reward_fn,
+                observations[:, :-1].reshape(-1, *obs.shape),
+                actions.reshape(-1),
+                observations[:, 1:].reshape(-1, *obs.shape),
+            ).reshape(actions.shape)
+        scores = rewards @ self.gamma ** np.arange(rewards.shape[1])
+        return scores.reshape(n, -1).max(axis=1), tie_tolerance(rewards)
+
+    def _choices(self, step: int) -> tuple[int, ...]:
+        """The actions the search tries at ``step`` of its rollouts."""
+        if step < self.branch:
+            return tuple(range(self.env.action_space.n))
+        return (self.continuation,)
+
+    def _rollouts(self, obs: np.ndarray):
+        """Observations ``(R, L + 1, ...)`` from ``obs`` (the env's now), actions ``(R, L)`` and
+        true rewards ``(R, L)`` of every rollout, first action major: a tree of copies of the
+        env, each shared prefix stepped once."""
+        leaves = [(copy.deepcopy(self.env), [obs], [], [])]
+        for step in range(self.depth):
+            grown = []
+            for sim, observations, actions, rewards in leaves:
+                choices = self._choices(step)
+                for i, action in enumerate(choices):
+                    child = sim if i == len(choices) - 1 else copy.deepcopy(sim)
+                    next_obs, reward, terminated, truncated, _ = child.step(action)
+                    grown.append(
+                        (child, [*observations, next_obs], [*actions, action], [*rewards, reward])
+                    )
+            leaves = grown
+            if terminated or truncated:  # the episode's end, the same step for every rollout
+                break
+        _, observations, actions, rewards = zip(*leaves)
+        return np.asarray(observations), np.asarray(actions), np.asarray(rewards, dtype=float)

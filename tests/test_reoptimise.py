@@ -1,0 +1,80 @@
+"""Re-optimisation: the fixed learners that turn a reward function into a policy."""
+
+import gymnasium as gym
+import numpy as np
+
+import basis_bench  # noqa: F401  (registers the envs)
+from basis_bench.demos.collect import collect_episodes
+from basis_bench.experts.fruit_planner import PLANNER_GAMMA, FruitPlanner
+from basis_bench.experts.policy import random_policy
+from basis_bench.metrics.true_reward import true_reward_function
+from basis_bench.reoptimise import reoptimised_policy
+
+FRUIT = "BasisFruit-v1"
+
+
+def _fruit_states(task: str, n: int = 6):
+    """``n`` observations of ``task``'s env, a few random steps apart, and the env."""
+    env = gym.make(FRUIT, task=task)
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset(seed=0)
+    states = []
+    for _ in range(n):
+        for _ in range(7):
+            obs, *_ = env.step(int(rng.integers(4)))
+        states.append(obs)
+    return states, env
+
+
+def test_fruit_true_reward_reproduces_the_planner_q_values():
+    for task in ("train/0", "test"):
+        states, env = _fruit_states(task)
+        learner = reoptimised_policy(FRUIT, true_reward=True)
+        learner.start_episode(env)
+        planner = FruitPlanner(env.unwrapped.task)
+        for obs in states:
+            np.testing.assert_allclose(learner.q_values(obs), planner.q_values(obs), atol=1e-12)
+
+
+def test_fruit_constant_reward_acts_uniformly():
+    states, _ = _fruit_states("test", n=1)
+    learner = reoptimised_policy(FRUIT, lambda o, a, n: np.full(len(a), 3.0))
+    draws = [learner.act(states[0], np.random.default_rng(i)) for i in range(400)]
+    counts = np.bincount(draws, minlength=4)
+    chi_square = float(((counts - 100) ** 2 / 100).sum())
+    assert chi_square < 16.3, counts  # 3 degrees of freedom, p = 0.001
+
+
+def test_fruit_affine_reward_gives_the_same_actions():
+    true = true_reward_function(FRUIT, "test")
+    learner = reoptimised_policy(FRUIT, true)
+    affine = reoptimised_policy(FRUIT, lambda o, a, n: 2.5 * true(o, a, n) + 7.0)
+    states, _ = _fruit_states("test", n=3)
+    for obs in states:
+        q = learner.q_values(obs)
+        np.testing.assert_allclose(affine.q_values(obs), 2.5 * q + 7.0 / (1 - PLANNER_GAMMA))
+    kwargs = dict(episodes=1, seed=0, kind="eval", progress=False)
+    base = collect_episodes(FRUIT, "test", learner, **kwargs)[0]
+    moved = collect_episodes(FRUIT, "test", affine, **kwargs)[0]
+    np.testing.assert_array_equal(base.actions, moved.actions)
+
+
+def test_fruit_true_reward_beats_random():
+    kwargs = dict(episodes=2, seed=0, kind="eval", progress=False)
+    learned = collect_episodes(FRUIT, "test", reoptimised_policy(FRUIT, true_reward=True), **kwargs)
+    floor = collect_episodes(FRUIT, "test", random_policy(4), **kwargs)
+    mean = np.mean([e.total_return for e in learned])
+    assert mean > 5 * max(1.0, np.mean([e.total_return for e in floor]))
+
+
+def test_driving_one_decision():
+    for env_id, reward_fn in (
+        ("BasisHighway-v0", None),  # the true reward, from the simulator copies
+        ("BasisRoundabout-v0", lambda o, a, n: n[:, 0, 3]),  # a learned-style reward of s'
+    ):
+        env = gym.make(env_id, task="test")
+        obs, _ = env.reset(seed=0)
+        policy = reoptimised_policy(env_id, reward_fn)
+        policy.start_episode(env)
+        action = policy.act(obs, np.random.default_rng(0))
+        assert isinstance(action, int) and 0 <= action < env.action_space.n
