@@ -64,7 +64,12 @@ DRIVING_GAMMA = 0.9
 DRIVING_DEPTH = 5
 """Steps each driving rollout looks ahead (decisions at 1 Hz: 5 s)."""
 DRIVING_BRANCH = 2
-"""Leading steps over which the driving lookahead tries every action (then IDLE)."""
+"""Leading steps over which the driving lookahead tries every action (then IDLE).
+
+Branch and depth were picked by the true-reward ceiling on ``train/0`` (10 eval episodes,
+greedy): on Highway, branch 1 with depth 3, 5, 8 returns 23.1, 23.1, 23.0, branch 2 with depth
+3, 4, 5 returns 23.6, 23.5, 24.5, against the expert's 24.0; on the Roundabout every setting
+returns 12.5-12.6 (expert 12.1), so both envs use branch 2, depth 5."""
 IDLE = 1
 """The driving envs' IDLE action, the rollouts' continuation."""
 
