@@ -135,8 +135,9 @@ class SweepSpec:
             ``s`` (disjoint from one another, see :mod:`basis_bench.rollouts`).
         budgets: per-env budget overrides (default: the env card's ``paper`` budgets).
         eval_episodes: evaluation-stream episodes for the policy returns (agent, expert, random).
-        heldout_episodes: expert episodes of the evaluation stream whose transitions score the
-            inferred reward (never seen by the agent).
+        heldout_episodes: expert episodes of the evaluation stream whose states score the
+            action agreement (never seen by the agent); the inferred reward is scored on the
+            coverage set instead.
         agent_configs: per-agent config overrides (agent -> {field: value}).
         epic: compute the EPIC distance (sample-based; a few seconds per cell).
         profile: the profile the spec came from (a label; ``None`` for a custom sweep).
