@@ -8,8 +8,10 @@ learner's own ceiling), is the score.
 
 * **Fruit** (``trunk == "grid"``): :class:`FruitLearner` re-plans every step by value iteration
   over the agent's poses ``(x, y, direction)`` on the current layout, the reward evaluated in one
-  batch on every ``(pose, action)``. A pick-up ends the plan, as in the expert's planner
-  (:mod:`basis_bench.experts.fruit_planner`), whose Q-values it reproduces on the true reward.
+  batch on every ``(pose, action)``. The layout is taken as stationary (every picked fruit is
+  replaced, as the env keeps 3 of each colour), so a plan goes on after a pick-up; with
+  ``stationary=False`` a pick-up ends the plan, as in the expert's planner
+  (:mod:`basis_bench.experts.fruit_planner`), whose Q-values that variant reproduces.
 * **Driving** (``trunk == "kinematics"``): :class:`DrivingLearner` looks ahead in copies of the
   simulator: each first action, then each second action, then IDLE, ``DRIVING_DEPTH`` steps in
   all, scored by the reward on the observations the copies produce.
@@ -130,24 +132,37 @@ class FruitLearner:
 
     For every free cell and direction (a pose) and every action, the observation is the layout
     with the agent on that pose, and the next observation follows by the deterministic move or
-    turn (walls and fruits block); a pick-up with a fruit in front removes it (the respawn is
-    random and ignored) and ends the plan. The reward of all these transitions is one batch.
-    ``Q(s, a) = r(s, a, s') + gamma V(s')``, ``V = max_a Q``, with ``V = 0`` after a pick-up,
-    on rewards shifted by their median ``m``: a plan that ends is taken to earn a typical step's
-    reward ever after, so a shift of the reward changes no action (``Q`` is reported as
-    ``Q + m / (1 - gamma)``; ``m = 0`` for the true reward). As in the expert planner, picking
-    up the fruit in front of the agent itself is valued with the plan of the layout without it.
+    turn (walls and fruits block); a pick-up with a fruit in front removes it from the next
+    observation. The reward of all these transitions is one batch.
+    ``Q(s, a) = r(s, a, s') + gamma V(s')``, ``V = max_a Q``, on rewards shifted by their median
+    ``m``, so a shift of the reward changes no action (``Q`` is reported as
+    ``Q + m / (1 - gamma)``; ``m = 0`` for the true reward).
+
+    **Stationary layout** (the default): after a pick-up the plan goes on from the same pose on
+    the same layout (the fruit is replaced, as the env keeps 3 of each colour; where it respawns
+    is random and ignored). With ``stationary=False`` a pick-up ends the plan (``V = 0`` after
+    it), as in the expert planner, and picking the fruit in front of the agent itself is valued
+    with the plan of the layout without it. Ending the plan at a pick-up makes the learner give
+    up fruit for any loop of positive reward noise (every step after a pick-up is lost), so it
+    cannot optimise a learned reward; chosen on the ``val`` task (docs/decisions.md).
 
     Arguments:
         env_id: the env (for its true reward).
         reward_fn: the reward planned on; ``None``: the true reward of the episode's task.
         gamma: the planning discount, the expert planner's.
+        stationary: plan on a stationary layout (see above).
     """
 
     n_actions = 4
 
-    def __init__(self, env_id: str, reward_fn: RewardFn | None, gamma: float = PLANNER_GAMMA):
-        self.env_id, self.gamma = env_id, gamma
+    def __init__(
+        self,
+        env_id: str,
+        reward_fn: RewardFn | None,
+        gamma: float = PLANNER_GAMMA,
+        stationary: bool = True,
+    ):
+        self.env_id, self.gamma, self.stationary = env_id, gamma, stationary
         self.true_reward = reward_fn is None
         self.reward_fn = reward_fn
 
@@ -181,7 +196,7 @@ class FruitLearner:
         following = np.where(successors[root] >= 0, value[successors[root]], 0.0)
         q = rewards[root] - shift + self.gamma * following
         fx, fy = np.array([x, y]) + DIRECTION_STEPS[direction]
-        if grid[fx, fy, 0] == FRUIT_CELL:  # the plan after this pick-up: the layout without it
+        if not self.stationary and grid[fx, fy, 0] == FRUIT_CELL:  # the layout without it
             layout[fx, fy] = (EMPTY_CELL, 0, 0)
             after_rewards, after_successors, after_index = self._transitions(layout)
             after = self._value_iteration(after_rewards - shift, after_successors)
@@ -190,7 +205,7 @@ class FruitLearner:
 
     def _transitions(self, layout: np.ndarray):
         """Rewards ``(P, 4)`` of every pose and action on ``layout`` (no agent on it), the
-        successor pose of each (``-1``: a pick-up, which ends the plan) and the pose index
+        successor pose of each (``-1``: a pick-up that ends the plan) and the pose index
         ``[x, y, direction]`` (``-1`` off the free cells)."""
         xs, ys = np.nonzero(layout[..., 0] == EMPTY_CELL)
         n = len(xs)
@@ -212,7 +227,7 @@ class FruitLearner:
             front == EMPTY_CELL, pose_index[front_x, front_y, pose_d], here
         )
         picks = front == FRUIT_CELL
-        successors[:, PICKUP] = np.where(picks, -1, here)
+        successors[:, PICKUP] = here if self.stationary else np.where(picks, -1, here)
         next_obs = obs[np.where(successors >= 0, successors, here[:, None])]  # (P, 4, W, H, 3)
         next_obs[picks, PICKUP, front_x[picks], front_y[picks]] = (EMPTY_CELL, 0, 0)
         actions = np.tile(np.arange(self.n_actions), 4 * n)

@@ -27,9 +27,12 @@ def _fruit_states(task: str, n: int = 6):
 
 
 def test_fruit_true_reward_reproduces_the_planner_q_values():
+    """With a pick-up ending the plan (the planner's model) the Q-values are the planner's."""
+    from basis_bench.reoptimise import FruitLearner
+
     for task in ("train/0", "test"):
         states, env = _fruit_states(task)
-        learner = reoptimised_policy(FRUIT, true_reward=True)
+        learner = FruitLearner(FRUIT, None, stationary=False)
         learner.start_episode(env)
         planner = FruitPlanner(env.unwrapped.task)
         for obs in states:
@@ -78,3 +81,32 @@ def test_driving_one_decision():
         policy.start_episode(env)
         action = policy.act(obs, np.random.default_rng(0))
         assert isinstance(action, int) and 0 <= action < env.action_space.n
+
+
+def test_fruit_stationary_learner_optimises_a_noisy_reward():
+    """Small smooth noise on the true reward (a learned reward's) does not make the default
+    learner give up fruit; the planner's model (a pick-up ends the plan) does."""
+    from basis_bench.metrics import true_reward_function
+    from basis_bench.reoptimise import FruitLearner
+
+    true = true_reward_function(FRUIT, "val")
+    weights = np.random.default_rng(0).normal(size=(192, 4))
+
+    def noisy(o, a, n):
+        x = np.asarray(o, np.float64).reshape(len(o), -1) / 10.0
+        z = np.tanh(x @ weights / 4.0)[np.arange(len(a)), np.asarray(a)]
+        return true(o, a, n) + 0.05 * z / max(1e-9, z.std())
+
+    returns = {}
+    for stationary in (True, False):
+        episodes = collect_episodes(
+            FRUIT,
+            "val",
+            FruitLearner(FRUIT, noisy, stationary=stationary),
+            episodes=2,
+            seed=0,
+            kind="eval",
+            progress=False,
+        )
+        returns[stationary] = np.mean([e.total_return for e in episodes])
+    assert returns[True] > 30 > 10 > returns[False], returns
