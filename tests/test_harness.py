@@ -61,6 +61,37 @@ SLOW_AGENT = textwrap.dedent(
 )
 
 
+def slow_sweep_argv(agent: Path, results: Path, name: str, demos: str, *extra: str) -> list[str]:
+    """``python -m basis_bench.cli run`` of the slow example agent on Fruit, 2 seeds, tiny
+    budgets (for tests that interrupt, kill or lock a sweep)."""
+    return [
+        sys.executable,
+        "-m",
+        "basis_bench.cli",
+        "run",
+        "--agent",
+        f"{agent}:SlowAgent",
+        "--envs",
+        FRUIT,
+        "--seeds",
+        "2",
+        "--demos",
+        demos,
+        "--eval-episodes",
+        "1",
+        "--heldout-episodes",
+        "1",
+        "--no-epic",
+        "--irl-steps",
+        "3",
+        "--results",
+        str(results),
+        "--name",
+        name,
+        *extra,
+    ]
+
+
 def tiny_spec(agents, demos=(20, 60), seeds=(0,)) -> SweepSpec:
     return SweepSpec(
         agents=tuple(agents),

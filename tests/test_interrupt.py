@@ -7,12 +7,11 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
-from test_harness import FRUIT, REPO, SLOW_AGENT
+from test_harness import REPO, SLOW_AGENT, slow_sweep_argv
 
 from basis_bench.harness.records import read_record
 from basis_bench.harness.validate import validate_folder
@@ -21,34 +20,9 @@ pytestmark = pytest.mark.skipif(os.name != "posix", reason="POSIX signals and pr
 
 
 def _argv(agent: Path, results: Path, workers: int) -> list[str]:
-    return [
-        sys.executable,
-        "-m",
-        "basis_bench.cli",
-        "run",
-        "--agent",
-        f"{agent}:SlowAgent",
-        "--envs",
-        FRUIT,
-        "--seeds",
-        "2",
-        "--demos",
-        "10,20,30,40",
-        "--eval-episodes",
-        "1",
-        "--heldout-episodes",
-        "1",
-        "--no-epic",
-        "--irl-steps",
-        "3",
-        "--results",
-        str(results),
-        "--name",
-        "stop",
-        "--workers",
-        str(workers),
-        "--quiet",
-    ]
+    return slow_sweep_argv(
+        agent, results, "stop", "10,20,30,40", "--workers", str(workers), "--quiet"
+    )
 
 
 def _records(sweep: Path) -> list[Path]:

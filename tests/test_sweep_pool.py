@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 from rich.console import Console
-from test_harness import FRUIT, REPO, SLOW_AGENT, tiny_spec
+from test_harness import FRUIT, REPO, SLOW_AGENT, slow_sweep_argv, tiny_spec
 
 from basis_bench.harness import run_sweep
 from basis_bench.harness.cli import add_harness_commands
@@ -119,32 +119,7 @@ def test_pool_processes_end_when_the_driver_is_sigkilled(tmp_path):
 
 
 def _sweep_argv(agent: Path, results: Path, name: str, *extra: str) -> list[str]:
-    return [
-        sys.executable,
-        "-m",
-        "basis_bench.cli",
-        "run",
-        "--agent",
-        f"{agent}:SlowAgent",
-        "--envs",
-        FRUIT,
-        "--seeds",
-        "2",
-        "--demos",
-        "10,20,30",
-        "--eval-episodes",
-        "1",
-        "--heldout-episodes",
-        "1",
-        "--no-epic",
-        "--irl-steps",
-        "3",
-        "--results",
-        str(results),
-        "--name",
-        name,
-        *extra,
-    ]
+    return slow_sweep_argv(agent, results, name, "10,20,30", *extra)
 
 
 def _child_env() -> dict:

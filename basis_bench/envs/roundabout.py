@@ -83,19 +83,9 @@ class BasisRoundaboutEnv(DrivingTaskMixin, ConnectedLaneRoundaboutEnv):
 
     **Version History**
 
-    * v0 (2026-12-15, input checks): bad input is refused with a one-line ``ValueError`` naming
-      the field and what is valid, where it was accepted before: task weights that are not
-      real numbers (``"1"``, ``True``), not finite or outside ``[-1e6, 1e6]``; a ``config``
-      key it does not have, or ``duration``, ``speed_tolerance``, ``gap_tolerance``,
-      ``gap_range``, ``policy_frequency``, ``simulation_frequency`` not positive finite
-      numbers (or fewer simulation steps than decisions); an unknown ``render_mode``, a
-      non-bool ``fast_sim``; an unknown ``reset`` option (valid: ``task``, ``config``). A step
-      before ``reset`` or past truncation raises ``ResetNeeded`` (it went on before), ``step``
-      or ``reset`` after ``close`` ``EnvClosed`` (:mod:`basis_bench.envs.multitask`; both are
-      ``ValueError``). ``env.action_space`` (and ``observation_space``) is now one object
-      across resets, so a seed given with ``env.action_space.seed(...)`` holds (highway-env
-      built a new, unseeded space on every reset). Valid input behaves exactly as before, so
-      the id is unchanged.
+    * v0 (2026-12-15, input checks): as :class:`~basis_bench.envs.highway.BasisHighwayEnv`'s
+      (bad input refused with a one-line ``ValueError``; one action space across resets);
+      valid input behaves exactly as before, so the id is unchanged.
     * v0 (2026-12-15): the validation task ``val`` added; additive, every existing task
       behaves as before, so the id is unchanged.
     * v0: initial release.
