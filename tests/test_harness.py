@@ -406,7 +406,8 @@ def test_profiles_are_explicit_and_valid():
     from basis_bench.harness.profiles import PROFILES
 
     assert {"smoke", "quick", "paper"} <= set(PROFILES)
-    assert PROFILES["paper"].demos[0] == 1 and PROFILES["paper"].demos[-1] == 10_000
+    # The counts the paper comparison needs at least (issue: the paper profile).
+    assert {100, 300, 1_000, 3_000, 10_000} <= set(PROFILES["paper"].demos)
     assert len(PROFILES["paper"].seeds) == 10 and PROFILES["quick"].envs == (FRUIT,)
     for profile in PROFILES.values():
         SweepSpec(

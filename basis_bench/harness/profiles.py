@@ -5,15 +5,16 @@ profile             agents                                  envs           seeds
 ==================  ======================================  =============  =====  ================
 smoke               every registered agent                  every env      1      30, tiny budgets
 quick               BASIS, its ablations and the baselines  BasisFruit-v1  3      100, 1k, 10k
-paper               every registered agent                  every env      10     1, 3, 10 ... 10k
+paper               every registered agent                  every env      10     100, 300 ... 10k
 fruit-5seed         BASIS, its ablations and the baselines  BasisFruit-v1  5      10k
 fruit-5seed-online  IQ-Learn (online) alone                 BasisFruit-v1  5      10k
 ==================  ======================================  =============  =====  ================
 
 ``smoke`` is the CI run (minutes), ``quick`` the README's main job (under 15 minutes on 2 cores,
 then it prints the leaderboard), ``paper`` the paper's figures (demonstration counts on a log
-scale from 1 to 10,000 transitions, 10 seeds, the default budgets: days on a laptop, meant for a
-cluster with ``--backend ray``).
+scale from 100 to 10,000 transitions, 10 seeds, the default budgets; ``--plan`` projects its
+hours). Counts below 100 transitions are left out to fit the profile on 2 cores: they
+would add 80% more cells (docs/decisions.md, 2026-12-19); ``--demos 1,3,10,30`` runs them.
 
 ``fruit-5seed`` is the 5-seed Fruit measurement of BASIS, its ablations and the baselines
 (``docs/decisions.md``, 2026-12-15): 10,000 demonstration transitions, seeds 0-4, the paper's
@@ -158,10 +159,10 @@ PROFILES: Mapping[str, Profile] = MappingProxyType(
         ),
         "paper": Profile(
             name="paper",
-            description="the paper's figures: every env and agent, 1-10000 demos, 10 seeds",
+            description="the paper's figures: every env and agent, 100-10000 demos, 10 seeds",
             agents=(ALL_AGENTS,),
             envs=tuple(ENV_IDS),
-            demos=(1, 3, 10, 30, 100, 300, 1_000, 3_000, 10_000),
+            demos=(100, 300, 1_000, 3_000, 10_000),
             seeds=tuple(range(10)),
             eval_episodes=20,
             heldout_episodes=10,
