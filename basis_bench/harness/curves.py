@@ -105,7 +105,9 @@ def _expert_returns(env_id: str, num_tasks: int, episodes: int, seed: int) -> li
     out = []
     for k in range(num_tasks):
         expert = load_expert(env_id, f"train/{k}")
-        out.append(float(np.mean(rollouts(env_id, f"train/{k}", expert, seed, episodes).returns)))
+        # share_env: a driving expert searches ahead in the episode's simulator.
+        played = rollouts(env_id, f"train/{k}", expert, seed, episodes, share_env=True)
+        out.append(float(np.mean(played.returns)))
     return out
 
 
