@@ -19,6 +19,13 @@ resample draws the seeds with replacement, then, within each drawn seed, its epi
 replacement, and recomputes the mean over seeds of the per-seed means; with 3 seeds an interval
 over seeds alone has only 10 distinct resamples and can be much narrower than the episodes'
 spread warrants.
+
+**Paired and two-sample bootstrap** (:func:`bootstrap_ci`, :func:`difference_ci`,
+:func:`ratio_ci`): comparisons of two agents. Where the cells pair (the same env, demonstration
+count and seed: the same dataset, evaluation starts and coverage set), ``paired=True`` draws one
+set of seed indices per resample and applies it to both agents' values, so the interval is that
+of the per-seed differences (or of the ratio of the two means over the same seeds); otherwise
+each agent's values are resampled independently.
 """
 
 from __future__ import annotations
@@ -39,12 +46,15 @@ __all__ = [
     "DEFAULT_RESAMPLES",
     "Interval",
     "MeanStd",
+    "bootstrap_ci",
+    "difference_ci",
     "hierarchical_bootstrap_ci",
     "interquartile_mean",
     "iqm_confidence_interval",
     "mean_std",
     "probability_of_improvement",
     "probability_of_improvement_ci",
+    "ratio_ci",
 ]
 
 DEFAULT_RESAMPLES = 2000
@@ -266,3 +276,75 @@ def hierarchical_bootstrap_ci(
     return Interval(
         estimate, low, high, confidence, n_resamples, method="hierarchical percentile bootstrap"
     )
+
+
+# ====================================================================== paired / two-sample
+def bootstrap_ci(
+    statistic,
+    *samples,
+    paired: bool = True,
+    n_resamples: int = DEFAULT_RESAMPLES,
+    confidence: float = 0.95,
+    seed: int | np.random.Generator = 0,
+    method: str | None = None,
+) -> Interval:
+    """A percentile bootstrap interval of ``statistic`` over seeds, for one or more samples.
+
+    ``samples`` are 1-D arrays of per-seed values. ``statistic(*arrays)`` takes arrays of shape
+    ``(m, n_i)`` (``m`` resamples, a sample's ``n_i`` values each) and returns ``m`` numbers;
+    the estimate is ``statistic`` of the samples as given. ``paired=True``: every sample has the
+    same length and entry ``i`` of each is seed ``i``; each resample draws ``n`` seed indices
+    with replacement and applies them to every sample. ``paired=False``: each sample is
+    resampled with replacement on its own (samples first to last). A non-finite resampled
+    statistic (a ratio over a zero mean) makes the interval's bounds non-finite (NaN or inf)
+    rather than being dropped. The same ``seed`` gives the same interval.
+    """
+    arrays = [finite_vector(s, f"samples[{i}]") for i, s in enumerate(samples)]
+    if not arrays:
+        raise ValueError("give at least one sample")
+    if paired and len({a.size for a in arrays}) != 1:
+        sizes = ", ".join(str(a.size) for a in arrays)
+        raise ValueError(f"paired samples must have the same length (seeds): {sizes}")
+    n_resamples = check_positive_int(n_resamples, "n_resamples")
+    confidence = check_confidence(confidence)
+    rng = rng_from(seed)
+    stats = np.empty(n_resamples)
+    per_chunk = max(1, _MAX_ELEMENTS // sum(a.size for a in arrays))
+    for start in range(0, n_resamples, per_chunk):
+        m = min(per_chunk, n_resamples - start)
+        if paired:
+            index = rng.integers(0, arrays[0].size, size=(m, arrays[0].size))
+            drawn = [a[index] for a in arrays]
+        else:
+            drawn = [a[rng.integers(0, a.size, size=(m, a.size))] for a in arrays]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            stats[start : start + m] = statistic(*drawn)
+    if np.all(np.isfinite(stats)):
+        low, high = _percentile_interval(stats, confidence)
+    else:
+        low, high = float("nan"), float("nan")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        estimate = float(np.asarray(statistic(*[a[None, :] for a in arrays])).reshape(-1)[0])
+    method = method or f"{'paired' if paired else 'two-sample'} percentile bootstrap"
+    return Interval(estimate, low, high, confidence, n_resamples, method=method)
+
+
+def _mean_difference(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    return x.mean(axis=1) - y.mean(axis=1)
+
+
+def _mean_ratio(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    return x.mean(axis=1) / y.mean(axis=1)
+
+
+def difference_ci(x, y, *, paired: bool = True, **kwargs) -> Interval:
+    """``mean(x) - mean(y)`` over seeds with a :func:`bootstrap_ci` interval (paired: the mean
+    of the per-seed differences ``x_i - y_i``, the same seeds drawn for both)."""
+    return bootstrap_ci(_mean_difference, x, y, paired=paired, **kwargs)
+
+
+def ratio_ci(x, y, *, paired: bool = True, **kwargs) -> Interval:
+    """``mean(x) / mean(y)`` over seeds with a :func:`bootstrap_ci` interval (paired: each
+    resample's two means over the same drawn seeds). NaN bounds where a resampled ``mean(y)``
+    is 0."""
+    return bootstrap_ci(_mean_ratio, x, y, paired=paired, **kwargs)
