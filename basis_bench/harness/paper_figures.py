@@ -146,6 +146,8 @@ def write_paper_figures(records: list[dict], folder: str | Path, envs=None) -> l
                         va="center",
                         transform=ax.transAxes,
                     )
+                    ax.set_xticks([])
+                    ax.set_yticks([])
                 ax.set_title(env if i == 0 else "", fontsize="medium")
                 if j == 0:
                     ax.set_ylabel(label, fontsize="small")
@@ -157,6 +159,8 @@ def write_paper_figures(records: list[dict], folder: str | Path, envs=None) -> l
                 if lab not in handles:
                     handles[lab] = h
                     labels.append(lab)
+        agents = [a for a in colours if a in handles]
+        labels = agents + [lab for lab in labels if lab not in colours]
         if labels:
             fig.legend(
                 [handles[lab] for lab in labels], labels, loc="center right", fontsize="x-small"
