@@ -20,7 +20,8 @@ from basis_bench.harness.claims import (
     claims_markdown,
     evaluate_claims,
 )
-from basis_bench.harness.leaderboard import load_results, write_leaderboard
+from basis_bench.harness.leaderboard import load_results
+from basis_bench.harness.paper_board import write_board
 from basis_bench.harness.profiles import PAPER_AGENTS
 from basis_bench.metrics.aggregate import difference_ci
 
@@ -235,10 +236,10 @@ def test_surpassing_the_best_baselines_final_with_under_a_third_of_the_demonstra
 def test_the_leaderboard_has_a_claims_section_only_with_paper_records(tmp_path):
     records, problems = load_results(COMMITTED)
     assert problems == []
-    write_leaderboard(records, tmp_path / "quick", plots=False)
+    write_board(records, tmp_path / "quick", plots=False)
     assert "paper's claims" not in (tmp_path / "quick" / "README.md").read_text()
     paper = [json.loads(json.dumps(r)) | {"profile": "paper"} for r in records]
-    write_leaderboard(paper, tmp_path / "paper", plots=False)
+    write_board(paper, tmp_path / "paper", plots=False)
     readme = (tmp_path / "paper" / "README.md").read_text()
     assert "## The paper's claims (`paper` profile)" in readme
     assert "| 1. BASIS has the lowest value difference" in readme

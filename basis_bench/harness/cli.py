@@ -429,11 +429,11 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
         _print_left(result, args.time_limit, sweep_dir, console)
         return 1 if result.failed else EXIT_TIME_LIMIT
     if show:
-        from basis_bench.harness.leaderboard import write_leaderboard
+        from basis_bench.harness.paper_board import write_board
 
         records, _ = load_results(sweep_dir, task=spec.task)
         render_table(aggregate(records), console, title=f"leaderboard ({name})", records=records)
-        written = write_leaderboard(records, sweep_dir / "leaderboard")
+        written = write_board(records, sweep_dir / "leaderboard")
         console.print(f"leaderboard files: {escape(str(written[0].parent))}")
     return 1 if result.failed else 0
 
@@ -512,8 +512,8 @@ def cmd_leaderboard(args: argparse.Namespace, console: Console) -> int:
         grouping_warnings,
         load_results,
         render_table,
-        write_leaderboard,
     )
+    from basis_bench.harness.paper_board import write_board
 
     if not args.results.is_dir():
         console.print(f"[red]error:[/red] no results folder {escape(str(args.results))}")
@@ -547,7 +547,7 @@ def cmd_leaderboard(args: argparse.Namespace, console: Console) -> int:
         console.print(f"[yellow]warning:[/yellow] {escape(line)}")
     render_table(aggregate(records), console, records=records)
     if not args.no_files:
-        written = write_leaderboard(records, out, plots=not args.no_plots)
+        written = write_board(records, out, plots=not args.no_plots)
         console.print("wrote " + ", ".join(escape(str(p)) for p in written))
     return 0
 

@@ -1339,39 +1339,18 @@ def _remove_stale_plots(folder: Path, written: list[Path]) -> list[Path]:
     return stale
 
 
-PAPER_PROFILE = "paper"
-"""The profile whose records get the README's claims section and ``figures/paper-*.png``."""
-
-
-def _claims_section(paper: list[dict]) -> str:
-    """The README's section on the paper's claims (:mod:`basis_bench.harness.claims`) and the
-    paper-like figures (:mod:`basis_bench.harness.paper_figures`), from the ``paper``
-    profile's records."""
-    from basis_bench.harness.claims import claims_markdown, evaluate_claims
-    from basis_bench.harness.paper_figures import FIGURES
-
-    links = [f"![{name[:-4]}](figures/{name})" for name, _ in FIGURES]
-    text = claims_markdown(
-        evaluate_claims(paper), heading="## The paper's claims (`paper` profile)"
-    )
-    return "\n" + text + "\n" + "\n".join(links) + "\n"
-
-
-def write_leaderboard(records: list[dict], out: str | Path, *, plots: bool = True) -> list[Path]:
+def write_leaderboard(
+    records: list[dict], out: str | Path, *, plots: bool = True, extra: str = ""
+) -> list[Path]:
     """Write ``README.md``, ``leaderboard.csv`` and ``plots/*.png`` under ``out`` (removing the
-    plots of envs or names it no longer writes). Where records of the ``paper`` profile are
-    among them, the README ends with the paper's claims checked on those records
-    (:mod:`basis_bench.harness.claims`) and, with ``plots``, ``figures/paper-*.png`` are written
-    (:mod:`basis_bench.harness.paper_figures`); without such records, neither."""
+    plots of envs or names it no longer writes); ``extra`` is appended to the README
+    (:func:`basis_bench.harness.paper_board.write_board` adds the paper's claims there)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     records, _ = _unique(records)
     rows = aggregate(records)
     readme = out / "README.md"
-    paper = [r for r in records if r.get("profile") == PAPER_PROFILE]
-    text = _markdown(rows, records, out / "curves")
-    if paper:
-        text += _claims_section(paper)
+    text = _markdown(rows, records, out / "curves") + extra
     atomic_write_bytes(readme, text.encode("utf-8"))
     text = io.StringIO(newline="")
     writer = csv.DictWriter(text, fieldnames=CSV_FIELDS)
@@ -1385,8 +1364,4 @@ def write_leaderboard(records: list[dict], out: str | Path, *, plots: bool = Tru
         images = _plots(rows, records, out / "plots")
         _remove_stale_plots(out / "plots", images)
         written += images
-        if paper:
-            from basis_bench.harness.paper_figures import write_paper_figures
-
-            written += write_paper_figures(paper, out / "figures")
     return written
