@@ -207,6 +207,8 @@ def test_the_ratio_claims_read_up_to_as_the_largest_ratio_over_counts():
     assert four.verdict == CONFIRMED
     twofold = ratio_rows(lambda n: 2.0, "epic_distance", "epic_distance", "mt-irl", 0.03)
     assert result(evaluate(twofold), "4").verdict == REFUTED  # above 1, but not 10x
+    thirtyfold = ratio_rows(lambda n: 30.0, "epic_distance", "epic_distance", "mt-irl", 0.03)
+    assert result(evaluate(thirtyfold), "4").verdict == CONFIRMED  # more than claimed holds it
     worse = ratio_rows(lambda n: 0.5, "epic_distance", "epic_distance", "mt-irl", 0.03)
     assert result(evaluate(worse), "4").judged[0].comparisons[0].interval.high < 1
     # claim 5: BASIS's re-optimised return against bc's own

@@ -52,10 +52,10 @@ bootstrap. A comparison is *confirmed* if its interval excludes 0 in BASIS's fav
 * the ratios (4, 5): "up to Rx" is read as the *largest* measured ratio over the demonstration
   counts; at that count, the ratio of the two means over the paired seeds with a paired
   bootstrap interval (:func:`~basis_bench.metrics.aggregate.ratio_ci`). **Confirmed** if the
-  interval excludes 1 in BASIS's favour and contains the claimed ``R``; **refuted** if it
-  excludes 1 against BASIS or does not contain ``R`` (above or below: the claimed number is
-  not what was measured); else **inconclusive** (also where the ratio is undefined: a mean
-  at or below 0 in the denominator). The count is chosen after seeing the data, so this
+  interval excludes 1 in BASIS's favour and reaches the claimed ``R`` (its upper end is at
+  least ``R``: a ratio above the claim confirms it too); **refuted** if it lies wholly below
+  ``R`` (the claimed factor is excluded) or below 1; else **inconclusive** (also where the
+  ratio is undefined: a mean at or below 0 in the denominator). The count is chosen after seeing the data, so this
   interval is optimistic for the maximum.
 * **not run**: the records lack BASIS, or every rival, for that domain and metric.
 """
@@ -403,7 +403,7 @@ def _ratio(
         )
     if not defined or not finite or len(seeds) < MIN_SEEDS:
         verdict = INCONCLUSIVE
-    elif interval.high < 1 or not interval.low <= claimed <= interval.high:
+    elif interval.high < claimed:  # the claimed factor (> 1) is excluded
         verdict = REFUTED
     elif interval.low > 1:
         verdict = CONFIRMED
@@ -631,7 +631,8 @@ CAPTION = (
     "error over BASIS's; 5: BASIS's return over bc's) **\"up to Rx\" means the largest "
     "measured ratio over the demonstration counts**; at that count the ratio of the means over "
     "the paired seeds has a paired bootstrap interval: confirmed if it lies above 1 and "
-    "contains R, refuted if it lies below 1 or does not contain R, else inconclusive (the "
+    "reaches R (a ratio above R confirms too), refuted if it lies wholly below R, else "
+    "inconclusive (the "
     "count is picked after seeing the data, so this favours the claim). **Not run**: no "
     "records of BASIS or of its rivals for that domain and metric. The shown comparison is "
     "the deciding one (the weakest win, the worst loss)."
