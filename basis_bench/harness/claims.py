@@ -55,8 +55,8 @@ bootstrap. A comparison is *confirmed* if its interval excludes 0 in BASIS's fav
   interval excludes 1 in BASIS's favour and reaches the claimed ``R`` (its upper end is at
   least ``R``: a ratio above the claim confirms it too); **refuted** if it lies wholly below
   ``R`` (the claimed factor is excluded) or below 1; else **inconclusive** (also where the
-  ratio is undefined: a mean at or below 0 in the denominator). The count is chosen after seeing the data, so this
-  interval is optimistic for the maximum.
+  ratio is undefined: a mean at or below 0 in the denominator). The count is chosen after
+  seeing the data, so this interval is optimistic for the maximum.
 * **not run**: the records lack BASIS, or every rival, for that domain and metric.
 """
 
