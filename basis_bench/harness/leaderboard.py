@@ -1339,15 +1339,19 @@ def _remove_stale_plots(folder: Path, written: list[Path]) -> list[Path]:
     return stale
 
 
-def write_leaderboard(records: list[dict], out: str | Path, *, plots: bool = True) -> list[Path]:
+def write_leaderboard(
+    records: list[dict], out: str | Path, *, plots: bool = True, extra: str = ""
+) -> list[Path]:
     """Write ``README.md``, ``leaderboard.csv`` and ``plots/*.png`` under ``out`` (removing the
-    plots of envs or names it no longer writes)."""
+    plots of envs or names it no longer writes); ``extra`` is appended to the README
+    (:func:`basis_bench.harness.paper_board.write_board` adds the paper's claims there)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     records, _ = _unique(records)
     rows = aggregate(records)
     readme = out / "README.md"
-    atomic_write_bytes(readme, _markdown(rows, records, out / "curves").encode("utf-8"))
+    text = _markdown(rows, records, out / "curves") + extra
+    atomic_write_bytes(readme, text.encode("utf-8"))
     text = io.StringIO(newline="")
     writer = csv.DictWriter(text, fieldnames=CSV_FIELDS)
     writer.writeheader()
