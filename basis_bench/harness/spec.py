@@ -193,12 +193,14 @@ class SweepSpec:
         return self.budgets.get(env_id) or env_card(env_id).budgets_for("paper")
 
     def cells(self) -> list[Cell]:
-        """Every cell, grouped so that cells sharing a pre-trained state are adjacent."""
+        """Every cell, grouped so that cells sharing a pre-trained state are adjacent, seed by
+        seed: a sweep stopped by its time limit has whole seeds (every agent, every count), so
+        its records pair across agents."""
         return [
             Cell(agent, env_id, self.task, n, seed)
             for env_id in self.envs
-            for agent in self.agents
             for seed in self.seeds
+            for agent in self.agents
             for n in sorted(self.demos)
         ]
 
