@@ -459,6 +459,32 @@ def _experts(scale: float, seed: int) -> list[Comparison]:
     return results
 
 
+DRIVING_LEARNER_STEPS = 30
+"""Decisions each driving learner is timed over (at ``--scale 1``)."""
+
+
+def reoptimise_driving(scale: float = 1.0, seed: int = 0) -> list[Comparison]:
+    """Each driving env's re-optimising learner on the true reward, decisions (env steps) per
+    second acting in its env: the search tree kept between decisions against the reference
+    search (a tree of copies per decision; the same actions)."""
+    from basis_bench.envs import env_card
+    from basis_bench.reoptimise import DrivingLearner
+
+    results = []
+    for env_id in env_ids():
+        if env_card(env_id).network.trunk != "kinematics":
+            continue
+        n = max(4, int(DRIVING_LEARNER_STEPS * scale))
+        reference, tree = (DrivingLearner(env_id, None, reference=r) for r in (True, False))
+        speeds = [  # reference, subject, reference, subject: the fastest of each
+            _expert_steps_per_second(env_id, policy, n // 2, seed)
+            for policy in (reference, tree, reference, tree)
+        ]
+        ref, sub = max(speeds[0::2]), max(speeds[1::2])
+        results.append(Comparison(f"{env_id} learner", "reference search", "search tree", ref, sub))
+    return results
+
+
 GROUPS = {
     "layer": layer_overhead,
     "batched": batched_fruit,
@@ -466,6 +492,7 @@ GROUPS = {
     "async": async_driving,
     "irl-update": irl_updates,
     "expert": experts,
+    "reoptimise-driving": reoptimise_driving,
 }
 """The comparisons ``basis-bench perf`` runs, by name (``--only``)."""
 

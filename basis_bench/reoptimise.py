@@ -24,6 +24,7 @@ transform ``a * r + b`` (``a > 0``) of the reward gives the same actions.
 from __future__ import annotations
 
 import copy
+import itertools
 
 import numpy as np
 
@@ -40,6 +41,7 @@ from basis_bench.envs.fruit import (
     TURN_RIGHT,
 )
 from basis_bench.experts.fruit_planner import PLANNER_GAMMA
+from basis_bench.experts.search import SearchTree, static_objects
 from basis_bench.metrics.reward import RewardFn
 from basis_bench.metrics.true_reward import true_reward_function
 
@@ -263,10 +265,21 @@ class DrivingLearner:
     reward. The score of a first action is its best rollout. In the crashed, absorbing state
     (all-zero observation) no action matters and one is drawn uniformly.
 
+    The rollouts run over a :class:`~basis_bench.experts.search.SearchTree` kept through the
+    episode, as the driving expert's: each state is simulated once (the prefix ``a`` of the
+    rollouts ``(a, b, ...)`` once over ``b``), the subtree below the action the env took is the
+    next decision's tree (its nodes down to depth ``branch`` keep a simulator, so they branch
+    without being simulated again), siblings in the same simulation state (an action without
+    effect) share their subtree, and the copies share the road network. The observations,
+    actions and rewards of the rollouts, hence the scores, are the straightforward search's
+    (``reference=True``: a tree of copies rebuilt at every decision), bit for bit.
+
     Arguments:
         env_id: the env.
         reward_fn: the reward planned on; ``None``: the copies' true reward.
         depth, branch, gamma: the search (see the module constants).
+        reference: plan with the straightforward search instead (for the tests and
+            ``basis-bench perf --only reoptimise-driving``).
     """
 
     def __init__(
@@ -277,15 +290,23 @@ class DrivingLearner:
         branch: int = DRIVING_BRANCH,
         gamma: float = DRIVING_GAMMA,
         continuation: int = IDLE,
+        reference: bool = False,
     ):
         self.env_id, self.reward_fn = env_id, reward_fn
         self.depth, self.branch, self.gamma = depth, branch, gamma
         self.continuation = continuation
+        self.reference = reference
         self.env = None
+        self.tree = None
 
     def start_episode(self, env) -> None:
         """Plan in copies of ``env``, which has just been reset, until the next episode."""
         self.env = env.unwrapped
+        self.tree = None  # a new episode: a new tree (made at the first decision)
+
+    def __getstate__(self) -> dict:
+        # The tree's simulators are not sent along; a worker's tree starts at its decision.
+        return {**self.__dict__, "tree": None}
 
     def act(self, obs, rng: np.random.Generator) -> int:
         q, tolerance = self.plan(obs)
@@ -300,7 +321,8 @@ class DrivingLearner:
         n, obs = self.env.action_space.n, np.asarray(obs)
         if not np.any(obs):  # crashed: the absorbing state, where no action matters
             return np.zeros(n), np.inf
-        observations, actions, rewards = self._rollouts(obs)
+        rollouts = self._reference_rollouts if self.reference else self._tree_rollouts
+        observations, actions, rewards = rollouts(obs)
         if self.reward_fn is not None:
             rewards = evaluate_reward(
                 self.reward_fn,
@@ -317,10 +339,35 @@ class DrivingLearner:
             return tuple(range(self.env.action_space.n))
         return (self.continuation,)
 
-    def _rollouts(self, obs: np.ndarray):
+    def _tree_rollouts(self, obs: np.ndarray):
+        """What :meth:`_reference_rollouts` returns, from the search tree kept between
+        decisions: every sequence of ``branch`` leading actions (first action major), then the
+        continuation, ``depth`` steps or to the episode's end."""
+        if self.tree is None:
+            statics = static_objects(self.env)
+            self.tree = SearchTree(
+                lambda sim: copy.deepcopy(sim, dict(statics)),
+                continuation=lambda node: self.continuation,
+                keep_depth=self.branch,
+            )
+        self.tree.move_to(self.env)
+        tail = (self.continuation,) * (self.depth - self.branch)
+        observations, actions, rewards, seen = [], [], [], set()
+        for first in itertools.product(range(self.env.action_space.n), repeat=self.branch):
+            path = self.tree.rollout(first, self.depth)
+            taken = (*first, *tail)[: len(path)]
+            if taken in seen:  # the episode ends within the leading actions: fewer rollouts
+                continue
+            seen.add(taken)
+            observations.append([obs, *(node.obs for node in path)])
+            actions.append(taken)
+            rewards.append([node.reward for node in path])
+        return np.asarray(observations), np.asarray(actions), np.asarray(rewards, dtype=float)
+
+    def _reference_rollouts(self, obs: np.ndarray):
         """Observations ``(R, L + 1, ...)`` from ``obs`` (the env's now), actions ``(R, L)`` and
         true rewards ``(R, L)`` of every rollout, first action major: a tree of copies of the
-        env, each shared prefix stepped once."""
+        env, each shared prefix stepped once, rebuilt at every decision."""
         leaves = [(copy.deepcopy(self.env), [obs], [], [])]
         for step in range(self.depth):
             grown = []

@@ -110,3 +110,38 @@ def test_fruit_stationary_learner_optimises_a_noisy_reward():
         )
         returns[stationary] = np.mean([e.total_return for e in episodes])
     assert returns[True] > 30 > 10 > returns[False], returns
+
+
+def test_driving_search_tree_learner_plans_as_the_reference_learner():
+    """The tree kept between decisions (the default) and the straightforward search (a tree of
+    copies per decision) give bit-identical scores and tie tolerances, hence the same actions,
+    on both driving envs, for the true reward and a reward of (s, a, s'), over short seeded
+    episodes whose last decisions look ahead fewer steps than the depth (the episode ends), one
+    of them with a step the learner did not choose (another subtree goes on)."""
+    from basis_bench.reoptimise import DrivingLearner, greedy_action
+
+    def learned(obs, actions, next_obs):  # a non-trivial reward of the copies' observations
+        return next_obs[:, 0, 3] - 0.3 * np.abs(next_obs[:, 1, 2]) - 0.05 * (actions == 2)
+
+    for env_id, reward_fn, seed in (
+        ("BasisHighway-v0", None, 0),
+        ("BasisHighway-v0", learned, 1),
+        ("BasisRoundabout-v0", None, 2),
+        ("BasisRoundabout-v0", learned, 3),
+    ):
+        env = gym.make(env_id, task="test", config={"duration": 4})
+        learners = [DrivingLearner(env_id, reward_fn, reference=r) for r in (True, False)]
+        obs, _ = env.reset(seed=seed)
+        for learner in learners:
+            learner.start_episode(env)
+        rng, truncated, step = np.random.default_rng(seed), False, 0
+        while not truncated:
+            (q, tolerance), (tree_q, tree_tolerance) = (learner.plan(obs) for learner in learners)
+            np.testing.assert_array_equal(tree_q, q)
+            assert tree_tolerance == tolerance
+            action = greedy_action(q, tolerance, rng)
+            if seed == 1 and step == 1:
+                action = (action + 1) % env.action_space.n  # not the learner's choice
+            obs, _, _, truncated, _ = env.step(action)
+            step += 1
+        assert learners[1].tree.steps < 4 * 105  # the reference's steps over the episode

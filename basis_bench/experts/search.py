@@ -117,12 +117,32 @@ class SearchTree:
         copy_env: ``copy_env(env)``, a simulator in ``env``'s state that scores the expert's
             task.
         q_function: the network's ``Q(obs, .)``, which picks the greedy continuation.
+        continuation: ``continuation(node) -> action`` after the first actions, instead of the
+            greedy action of ``q_function`` (e.g. a fixed action).
+        keep_depth: nodes down to this depth below the root keep their simulator when the
+            rollout goes on from them (a copy steps on), so they can branch at a later decision
+            without being simulated again (0: only the root, and nodes that branch within the
+            decision).
     """
 
-    def __init__(self, copy_env: Callable[[gym.Env], gym.Env], q_function: Callable):
+    def __init__(
+        self,
+        copy_env: Callable[[gym.Env], gym.Env],
+        q_function: Callable | None = None,
+        *,
+        continuation: Callable[[Node], int] | None = None,
+        keep_depth: int = 0,
+    ):
         self.copy_env, self.q_function = copy_env, q_function
+        if continuation is None:
+            continuation = self._greedy
+        self.continuation, self.keep_depth = continuation, keep_depth
         self.root: Node | None = None
         self.steps = 0  # simulated steps, for the measurements
+        self.copies = 0  # simulator copies, for the measurements
+
+    def _greedy(self, node: Node) -> int:
+        return int(np.argmax(node.q(self.q_function)))
 
     def move_to(self, env: gym.Env) -> Node:
         """Make the node in ``env``'s state the root: the root itself, one of its children (the
@@ -145,28 +165,30 @@ class SearchTree:
         node, path = self.root, []
         for k in range(max(steps, len(first_actions))):
             explicit = k < len(first_actions)
-            action = first_actions[k] if explicit else int(np.argmax(node.q(self.q_function)))
-            node = self._child(node, action, explicit)
+            action = first_actions[k] if explicit else self.continuation(node)
+            node = self._child(node, action, explicit, keep=k <= self.keep_depth)
             path.append(node)
             if node.done:
                 break
         return path
 
-    def _child(self, node: Node, action: int, explicit: bool) -> Node:
+    def _child(self, node: Node, action: int, explicit: bool, keep: bool = False) -> Node:
         """``node``'s child by ``action``, simulated if new. A node's simulator is copied for
-        an explicit action (the node branches) and handed on to a greedy one."""
+        an explicit action (the node branches) or where the node ``keep``s it, and handed on to
+        a greedy one otherwise."""
         if action in node.children:
             return node.children[action]
         sim = self._simulator(node)
-        if explicit:
+        if explicit or keep:
             sim = self.copy_env(sim)
+            self.copies += 1
         else:
             node.sim = None
         obs, reward, terminated, truncated, info = sim.step(action)
         self.steps += 1
         child = Node(node, action, sim, obs, reward, bool(info.get("crashed")))
         child.done = terminated or truncated
-        if explicit:  # a sibling in the same state stands for this action too
+        if explicit or keep:  # a sibling in the same state stands for this action too
             child.key = fingerprint(sim)
             child = next((c for c in node.children.values() if c.key == child.key), child)
         node.children[action] = child
@@ -176,6 +198,7 @@ class SearchTree:
         """``node``'s simulator, re-simulated from its parent's if it was handed on."""
         if node.sim is None:
             node.sim = self.copy_env(self._simulator(node.parent))
+            self.copies += 1
             node.sim.step(node.action)
             self.steps += 1
         return node.sim
