@@ -459,28 +459,44 @@ def _experts(scale: float, seed: int) -> list[Comparison]:
     return results
 
 
-DRIVING_LEARNER_STEPS = 30
+DRIVING_LEARNER_STEPS = 20
 """Decisions each driving learner is timed over (at ``--scale 1``)."""
 
 
 def reoptimise_driving(scale: float = 1.0, seed: int = 0) -> list[Comparison]:
-    """Each driving env's re-optimising learner on the true reward, decisions (env steps) per
-    second acting in its env: the search tree kept between decisions against the reference
-    search (a tree of copies per decision; the same actions)."""
+    """Each driving env's re-optimising learner on the true reward, decisions per second in its
+    test task: the search tree kept between decisions against the reference search (a tree of
+    copies per decision; the same scores). Both plan every decision of one episode, interleaved
+    decision by decision on the same state (the tree's action is taken), so a change of the
+    machine's load hits both alike."""
     from basis_bench.envs import env_card
-    from basis_bench.reoptimise import DrivingLearner
+    from basis_bench.reoptimise import DrivingLearner, greedy_action
 
     results = []
     for env_id in env_ids():
         if env_card(env_id).network.trunk != "kinematics":
             continue
         n = max(4, int(DRIVING_LEARNER_STEPS * scale))
-        reference, tree = (DrivingLearner(env_id, None, reference=r) for r in (True, False))
-        speeds = [  # reference, subject, reference, subject: the fastest of each
-            _expert_steps_per_second(env_id, policy, n // 2, seed)
-            for policy in (reference, tree, reference, tree)
-        ]
-        ref, sub = max(speeds[0::2]), max(speeds[1::2])
+        learners = [DrivingLearner(env_id, None, reference=r) for r in (True, False)]
+        env = gym.make(env_id, task="test")
+        rng = np.random.default_rng(seed)
+        elapsed, episode = [0.0, 0.0], 0
+        obs, _ = env.reset(seed=seed)
+        for learner in learners:
+            learner.start_episode(env)
+        for _ in range(n):
+            for i, learner in enumerate(learners):
+                start = time.perf_counter()
+                plan = learner.plan(obs)
+                elapsed[i] += time.perf_counter() - start
+            obs, _, terminated, truncated, _ = env.step(greedy_action(*plan, rng))
+            if terminated or truncated:
+                episode += 1
+                obs, _ = env.reset(seed=seed + episode)
+                for learner in learners:
+                    learner.start_episode(env)
+        env.close()
+        ref, sub = (n / t for t in elapsed)
         results.append(Comparison(f"{env_id} learner", "reference search", "search tree", ref, sub))
     return results
 
