@@ -24,6 +24,8 @@ transform ``a * r + b`` (``a > 0``) of the reward gives the same actions.
 from __future__ import annotations
 
 import copy
+from collections import OrderedDict
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -127,6 +129,27 @@ def greedy_action(q: np.ndarray, tolerance: float, rng: np.random.Generator) -> 
 
 
 # ---------------------------------------------------------------------- Fruit
+PLAN_CACHE = 4
+"""Layouts whose plans a :class:`FruitLearner` keeps (the current one and a few before it)."""
+
+
+@dataclass(frozen=True, eq=False)
+class _LayoutPlan:
+    """What value iteration on one layout gives, for every pose: the rewards ``(P, 4)`` of the
+    reward it was planned on, successors, pose index, median shift, ``V`` and tie tolerance;
+    ``after[(x, y)]``: ``(V, pose index)`` of the layout without the fruit at ``(x, y)``
+    (``stationary=False`` only)."""
+
+    reward_fn: RewardFn
+    rewards: np.ndarray
+    successors: np.ndarray
+    pose_index: np.ndarray
+    shift: float
+    value: np.ndarray
+    tolerance: float
+    after: dict
+
+
 class FruitLearner:
     """Value iteration over the agent's poses on the current Fruit layout, each step.
 
@@ -146,11 +169,19 @@ class FruitLearner:
     up fruit for any loop of positive reward noise (every step after a pick-up is lost), so it
     cannot optimise a learned reward; chosen on the ``val`` task (docs/decisions.md).
 
+    The plan of a layout depends on nothing else (the reward is a deterministic function of
+    its inputs, as the agent protocol says), so it is computed once per layout and reward
+    and kept (``cache_plans``).
+
     Arguments:
         env_id: the env (for its true reward).
         reward_fn: the reward planned on; ``None``: the true reward of the episode's task.
         gamma: the planning discount, the expert planner's.
         stationary: plan on a stationary layout (see above).
+        cache_plans: keep each layout's plan (rewards, successors, ``V``) for the next steps;
+            the layout changes only at a pick-up, so most steps only read ``Q`` at the
+            agent's pose. ``False`` re-plans every step (the reference the cache is tested and
+            timed against; the same Q-values and actions, bit for bit).
     """
 
     n_actions = 4
@@ -161,10 +192,13 @@ class FruitLearner:
         reward_fn: RewardFn | None,
         gamma: float = PLANNER_GAMMA,
         stationary: bool = True,
+        cache_plans: bool = True,
     ):
         self.env_id, self.gamma, self.stationary = env_id, gamma, stationary
         self.true_reward = reward_fn is None
         self.reward_fn = reward_fn
+        self.cache_plans = cache_plans
+        self._plans: OrderedDict[tuple, _LayoutPlan] = OrderedDict()
 
     def start_episode(self, env) -> None:
         """Read the episode's task, for the true reward."""
@@ -189,19 +223,52 @@ class FruitLearner:
         direction = int(grid[x, y, 2])
         layout = grid.copy()
         layout[x, y] = (EMPTY_CELL, 0, 0)
-        rewards, successors, pose_index = self._transitions(layout)
-        shift = float(np.median(rewards))
-        value = self._value_iteration(rewards - shift, successors)
-        root = pose_index[x, y, direction]
-        following = np.where(successors[root] >= 0, value[successors[root]], 0.0)
-        q = rewards[root] - shift + self.gamma * following
+        plan = self._layout_plan(layout)
+        root = plan.pose_index[x, y, direction]
+        successors = plan.successors[root]
+        following = np.where(successors >= 0, plan.value[successors], 0.0)
+        q = plan.rewards[root] - plan.shift + self.gamma * following
         fx, fy = np.array([x, y]) + DIRECTION_STEPS[direction]
         if not self.stationary and grid[fx, fy, 0] == FRUIT_CELL:  # the layout without it
-            layout[fx, fy] = (EMPTY_CELL, 0, 0)
-            after_rewards, after_successors, after_index = self._transitions(layout)
-            after = self._value_iteration(after_rewards - shift, after_successors)
-            q[PICKUP] += self.gamma * after[after_index[x, y, direction]]
-        return q + shift / (1 - self.gamma), tie_tolerance(rewards)
+            after = plan.after.get((int(fx), int(fy)))
+            if after is None:
+                layout[fx, fy] = (EMPTY_CELL, 0, 0)
+                after_rewards, after_successors, after_index = self._transitions(layout)
+                value = self._value_iteration(after_rewards - plan.shift, after_successors)
+                after = (value, after_index)
+                if self.cache_plans:
+                    plan.after[(int(fx), int(fy))] = after
+            value, after_index = after
+            q[PICKUP] += self.gamma * value[after_index[x, y, direction]]
+        return q + plan.shift / (1 - self.gamma), plan.tolerance
+
+    def _layout_plan(self, layout: np.ndarray) -> _LayoutPlan:
+        """The plan of ``layout`` (no agent on it), from the cache when this reward, discount
+        and model have planned it before (the last ``PLAN_CACHE`` layouts). A plan is a
+        function of these alone, so a step that picks no fruit only reads it."""
+        key = (layout.dtype.str, layout.shape, layout.tobytes(), self.gamma, self.stationary)
+        plan = self._plans.get(key) if self.cache_plans else None
+        if plan is not None and plan.reward_fn is self.reward_fn:
+            self._plans.move_to_end(key)
+            return plan
+        rewards, successors, pose_index = self._transitions(layout)
+        shift = float(np.median(rewards))
+        plan = _LayoutPlan(
+            reward_fn=self.reward_fn,
+            rewards=rewards,
+            successors=successors,
+            pose_index=pose_index,
+            shift=shift,
+            value=self._value_iteration(rewards - shift, successors),
+            tolerance=tie_tolerance(rewards),
+            after={},
+        )
+        if self.cache_plans:
+            self._plans[key] = plan
+            self._plans.move_to_end(key)
+            while len(self._plans) > PLAN_CACHE:
+                self._plans.popitem(last=False)
+        return plan
 
     def _transitions(self, layout: np.ndarray):
         """Rewards ``(P, 4)`` of every pose and action on ``layout`` (no agent on it), the

@@ -110,3 +110,76 @@ def test_fruit_stationary_learner_optimises_a_noisy_reward():
         )
         returns[stationary] = np.mean([e.total_return for e in episodes])
     assert returns[True] > 30 > 10 > returns[False], returns
+
+
+def _agent_like_reward(seed: int = 0):
+    """A reward like an agent's: float32, the true reward plus a small random net of
+    ``(s, a, s')`` (so it still picks fruit)."""
+    true = true_reward_function(FRUIT, "test")
+    rng = np.random.default_rng(seed)
+    w1 = rng.normal(size=(2 * 192 + 4, 16)).astype(np.float32)
+    w2 = rng.normal(size=16).astype(np.float32)
+
+    def reward(o, a, n):
+        x = np.concatenate(
+            [
+                np.asarray(o, np.float32).reshape(len(a), -1) / 10,
+                np.asarray(n, np.float32).reshape(len(a), -1) / 10,
+                np.eye(4, dtype=np.float32)[np.asarray(a)],
+            ],
+            axis=1,
+        )
+        noise = np.tanh(x @ w1 / 8) @ w2
+        return (true(o, a, n) + 0.05 * noise / max(1e-6, noise.std())).astype(np.float32)
+
+    return reward
+
+
+def _layout(obs: np.ndarray) -> np.ndarray:
+    """The grid without the agent."""
+    from basis_bench.envs.fruit import AGENT_CELL, EMPTY_CELL
+
+    layout = np.array(obs)
+    layout[layout[..., 0] == AGENT_CELL] = (EMPTY_CELL, 0, 0)
+    return layout
+
+
+def test_fruit_cached_plans_match_replanning_every_step():
+    """The layout cache gives bit for bit the Q-values, tie tolerances, actions and returns of
+    re-planning every step, through pick-ups that change the layout, for the true reward and
+    an agent-like one, in both layout models; and it does skip plans."""
+    from basis_bench.reoptimise import FruitLearner
+    from basis_bench.rollouts import episode_seed, rollout
+
+    env = gym.make(FRUIT, task="test")
+    agent_like = _agent_like_reward()
+    for reward_fn, stationary, seeds, least_layouts in (
+        (None, True, (0, 1), 20),
+        (agent_like, True, (0, 2), 20),
+        (None, False, (3,), 20),
+        (agent_like, False, (4,), 2),  # gives up fruit after one (see the test above)
+    ):
+        for index in seeds:
+            seed = episode_seed("eval", 0, index)
+            calls = []
+
+            def counted(o, a, n, fn=reward_fn, calls=calls):
+                calls.append(len(a))
+                return fn(o, a, n)
+
+            cached = FruitLearner(FRUIT, reward_fn and counted, stationary=stationary)
+            episode = rollout(env, cached, seed, share_env=True)
+            fresh = FruitLearner(FRUIT, reward_fn, stationary=stationary, cache_plans=False)
+            reference = rollout(env, fresh, seed, share_env=True)
+            np.testing.assert_array_equal(episode.actions, reference.actions)
+            assert episode.total_return == reference.total_return
+            layouts = {_layout(obs).tobytes() for obs in episode.observations}
+            assert len(layouts) >= least_layouts, "the episode must pick fruit (new layouts)"
+            if reward_fn is not None:
+                assert len(calls) < len(episode) // 2, "the cache must skip most plans"
+            fresh.start_episode(env)  # the episode's task, for the true reward
+            for obs in episode.observations[::8]:
+                q, tolerance = cached.plan(obs)
+                q_ref, tolerance_ref = fresh.plan(obs)
+                np.testing.assert_array_equal(q, q_ref)
+                assert tolerance == tolerance_ref
