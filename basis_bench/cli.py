@@ -104,12 +104,17 @@ def cmd_perf(args: argparse.Namespace, console: Console) -> int:
         table.add_row(
             r.name,
             r.reference,
-            f"{r.reference_steps_per_s:,.0f}",
-            f"{r.subject_steps_per_s:,.0f}",
+            _rate(r.reference_steps_per_s),
+            _rate(r.subject_steps_per_s),
             f"{r.ratio:.2f}x",
         )
     console.print(table)
     return 0
+
+
+def _rate(per_s: float) -> str:
+    """A rate for the perf table: whole numbers, three digits below 100 (episodes/s)."""
+    return f"{per_s:,.0f}" if per_s >= 100 else f"{per_s:.3g}"
 
 
 def build_parser() -> argparse.ArgumentParser:

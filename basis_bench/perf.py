@@ -459,6 +459,74 @@ def _experts(scale: float, seed: int) -> list[Comparison]:
     return results
 
 
+# ---------------------------------------------------------------------- re-optimisation
+REOPTIMISE_ENV = "BasisFruit-v1"
+REOPTIMISE_EPISODES = 4
+"""Evaluation episodes each re-optimisation path is timed over (at ``--scale 1``)."""
+
+
+def _smooth_reward(env_id: str, seed: int):
+    """An agent-like learned reward: float32, the test task's true reward plus small smooth
+    noise of ``(s, a)``, so the learner still picks fruit and its layouts change."""
+    from basis_bench.metrics.true_reward import true_reward_function
+
+    true = true_reward_function(env_id, "test")
+    obs_size = int(np.prod(env_spaces(env_id)[0].shape))
+    weights = np.random.default_rng(seed).normal(size=(obs_size, 4)).astype(np.float32)
+
+    def reward(obs, actions, next_obs):
+        x = np.asarray(obs, np.float32).reshape(len(actions), -1) / 10
+        noise = np.tanh(x @ weights / 4)[np.arange(len(actions)), np.asarray(actions)]
+        return (true(obs, actions, next_obs) + 0.05 * noise).astype(np.float32)
+
+    return reward
+
+
+def _reoptimise_episodes_per_second(env_id: str, learner, seeds) -> float:
+    """Evaluation episodes per second of ``learner`` rolled out as a cell does
+    (:func:`~basis_bench.rollouts.run_episodes` with ``share_env``)."""
+    from basis_bench.rollouts import run_episodes
+
+    start = time.perf_counter()
+    episodes = list(run_episodes(env_id, "test", learner, seeds, share_env=True))
+    return len(episodes) / (time.perf_counter() - start)
+
+
+def reoptimise(scale: float = 1.0, seed: int = 0) -> list[Comparison]:
+    """Fruit's re-optimising learner, evaluation episodes per second: re-planning every step
+    (``cache_plans=False``, the old path) against the layout cache, on the same eval seeds,
+    for the true reward and an agent-like one through :func:`memoised_reward` (as a cell
+    plans). Both give the same actions (``tests/test_reoptimise.py``)."""
+    from basis_bench.harness.data import REOPTIMISE_MEMO, memoised_reward
+    from basis_bench.reoptimise import FruitLearner
+    from basis_bench.rollouts import episode_seeds
+
+    seeds = episode_seeds("eval", seed, max(1, round(REOPTIMISE_EPISODES * scale)))
+    results = []
+    for label, make_reward in (
+        ("true reward", lambda: None),
+        (
+            "learned-like reward",
+            lambda: memoised_reward(_smooth_reward(REOPTIMISE_ENV, seed), REOPTIMISE_MEMO),
+        ),
+    ):
+        speeds = [
+            _reoptimise_episodes_per_second(
+                REOPTIMISE_ENV, FruitLearner(REOPTIMISE_ENV, make_reward(), cache_plans=c), seeds
+            )
+            for c in (False, True)
+        ]
+        results.append(
+            Comparison(
+                f"{REOPTIMISE_ENV} re-optimise, {label} (episodes/s)",
+                "re-plan every step",
+                "layout cache",
+                *speeds,
+            )
+        )
+    return results
+
+
 GROUPS = {
     "layer": layer_overhead,
     "batched": batched_fruit,
@@ -466,6 +534,7 @@ GROUPS = {
     "async": async_driving,
     "irl-update": irl_updates,
     "expert": experts,
+    "reoptimise": reoptimise,
 }
 """The comparisons ``basis-bench perf`` runs, by name (``--only``)."""
 

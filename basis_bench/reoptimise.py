@@ -111,11 +111,13 @@ def evaluate_reward(reward_fn: RewardFn, obs, actions, next_obs) -> np.ndarray:
     return rewards
 
 
-def tie_tolerance(rewards: np.ndarray) -> float:
+def tie_tolerance(rewards: np.ndarray, median: float | None = None) -> float:
     """How close to the best a Q-value must be to tie, for Q-values planned on ``rewards``:
-    ``TIE_RTOL`` of their spread, or ``inf`` (all tie) for a constant reward."""
+    ``TIE_RTOL`` of their spread, or ``inf`` (all tie) for a constant reward. ``median``: the
+    rewards' median where the caller has it already."""
     rewards = np.asarray(rewards, dtype=np.float64)
-    spread = float(np.max(np.abs(rewards - np.median(rewards))))
+    median = np.median(rewards) if median is None else median
+    spread = float(np.max(np.abs(rewards - median)))
     if spread <= CONSTANT_RTOL * float(np.max(np.abs(rewards))):
         return np.inf
     return TIE_RTOL * spread
@@ -260,7 +262,7 @@ class FruitLearner:
             pose_index=pose_index,
             shift=shift,
             value=self._value_iteration(rewards - shift, successors),
-            tolerance=tie_tolerance(rewards),
+            tolerance=tie_tolerance(rewards, shift),
             after={},
         )
         if self.cache_plans:
@@ -307,16 +309,22 @@ class FruitLearner:
         return rewards, successors, pose_index
 
     def _value_iteration(self, rewards: np.ndarray, successors: np.ndarray) -> np.ndarray:
-        """``V`` of every pose; converged to 1e-12 of the rewards' largest magnitude."""
-        value = np.zeros(len(rewards))
-        done = successors < 0
-        scale = float(np.max(np.abs(rewards)))
+        """``V`` of every pose; converged to 1e-12 of the rewards' largest magnitude.
+
+        The sweep ``V <- max_a r + gamma V(s')`` (``V(s') = 0`` after a plan's end) runs about
+        120 times on a few hundred numbers, so numpy's per-call overhead is most of its cost:
+        a plan's end reads a zero kept past the last pose (no ``np.where``) and the reductions
+        are the ufuncs' own (``np.max`` is a slow wrapper of them). The operations and their
+        order are unchanged, so ``V`` is the same to the bit."""
+        n = len(rewards)
+        index = np.where(successors < 0, n, successors)
+        value = np.zeros(n + 1)  # value[n]: the zero after a plan's end
+        threshold = 1e-12 * float(np.max(np.abs(rewards)))
         while True:
-            q = rewards + self.gamma * np.where(done, 0.0, value[successors])
-            new = q.max(axis=1)
-            if np.max(np.abs(new - value)) <= 1e-12 * scale:
+            new = np.maximum.reduce(rewards + self.gamma * value[index], axis=1)
+            if np.abs(new - value[:n]).max() <= threshold:
                 return new
-            value = new
+            value[:n] = new
 
 
 # ---------------------------------------------------------------------- driving
