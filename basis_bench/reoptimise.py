@@ -8,8 +8,10 @@ learner's own ceiling), is the score.
 
 * **Fruit** (``trunk == "grid"``): :class:`FruitLearner` re-plans every step by value iteration
   over the agent's poses ``(x, y, direction)`` on the current layout, the reward evaluated in one
-  batch on every ``(pose, action)``. The layout is taken as stationary (every picked fruit is
-  replaced, as the env keeps 3 of each colour), so a plan goes on after a pick-up; with
+  batch on every ``(pose, action)``; a layout's plan is kept, so only a pick-up (a new
+  layout) costs a reward batch and a value iteration. The layout is taken as stationary (every
+  picked fruit is replaced, as the env keeps 3 of each colour), so a plan goes on after a
+  pick-up; with
   ``stationary=False`` a pick-up ends the plan, as in the expert's planner
   (:mod:`basis_bench.experts.fruit_planner`), whose Q-values that variant reproduces.
 * **Driving** (``trunk == "kinematics"``): :class:`DrivingLearner` looks ahead in copies of the

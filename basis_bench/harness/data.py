@@ -343,9 +343,10 @@ class RewardCheckError(ValueError):
 def memoised_reward(reward_fn, size: int = 8):
     """``reward_fn`` answering a repeated batch from memory: the results of the last ``size``
     distinct batches, keyed by the exact bytes (dtype and shape included) of ``(obs, actions,
-    next_obs)``. The Fruit learner re-plans every step on the same batch until a fruit is
-    picked (the layout is unchanged), so this saves most of its reward evaluations; it assumes
-    that the reward is a deterministic function of its inputs, as the agent protocol says."""
+    next_obs)``. The Fruit learner keeps its own plan of each layout (its ``cache_plans``), so
+    this now answers only the batches it asks again (a layout it has dropped, or the reference
+    path that re-plans every step); it assumes that the reward is a deterministic function of
+    its inputs, as the agent protocol says."""
     cache: OrderedDict[bytes, np.ndarray] = OrderedDict()
 
     def memoised(obs, actions, next_obs) -> np.ndarray:
