@@ -8,8 +8,10 @@ learner's own ceiling), is the score.
 
 * **Fruit** (``trunk == "grid"``): :class:`FruitLearner` re-plans every step by value iteration
   over the agent's poses ``(x, y, direction)`` on the current layout, the reward evaluated in one
-  batch on every ``(pose, action)``. The layout is taken as stationary (every picked fruit is
-  replaced, as the env keeps 3 of each colour), so a plan goes on after a pick-up; with
+  batch on every ``(pose, action)``; a layout's plan is kept, so only a pick-up (a new
+  layout) costs a reward batch and a value iteration. The layout is taken as stationary (every
+  picked fruit is replaced, as the env keeps 3 of each colour), so a plan goes on after a
+  pick-up; with
   ``stationary=False`` a pick-up ends the plan, as in the expert's planner
   (:mod:`basis_bench.experts.fruit_planner`), whose Q-values that variant reproduces.
 * **Driving** (``trunk == "kinematics"``): :class:`DrivingLearner` looks ahead in copies of the
@@ -25,6 +27,8 @@ from __future__ import annotations
 
 import copy
 import itertools
+from collections import OrderedDict
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -111,11 +115,13 @@ def evaluate_reward(reward_fn: RewardFn, obs, actions, next_obs) -> np.ndarray:
     return rewards
 
 
-def tie_tolerance(rewards: np.ndarray) -> float:
+def tie_tolerance(rewards: np.ndarray, median: float | None = None) -> float:
     """How close to the best a Q-value must be to tie, for Q-values planned on ``rewards``:
-    ``TIE_RTOL`` of their spread, or ``inf`` (all tie) for a constant reward."""
+    ``TIE_RTOL`` of their spread, or ``inf`` (all tie) for a constant reward. ``median``: the
+    rewards' median where the caller has it already."""
     rewards = np.asarray(rewards, dtype=np.float64)
-    spread = float(np.max(np.abs(rewards - np.median(rewards))))
+    median = np.median(rewards) if median is None else median
+    spread = float(np.max(np.abs(rewards - median)))
     if spread <= CONSTANT_RTOL * float(np.max(np.abs(rewards))):
         return np.inf
     return TIE_RTOL * spread
@@ -129,6 +135,27 @@ def greedy_action(q: np.ndarray, tolerance: float, rng: np.random.Generator) -> 
 
 
 # ---------------------------------------------------------------------- Fruit
+PLAN_CACHE = 4
+"""Layouts whose plans a :class:`FruitLearner` keeps (the current one and a few before it)."""
+
+
+@dataclass(frozen=True, eq=False)
+class _LayoutPlan:
+    """What value iteration on one layout gives, for every pose: the rewards ``(P, 4)`` of the
+    reward it was planned on, successors, pose index, median shift, ``V`` and tie tolerance;
+    ``after[(x, y)]``: ``(V, pose index)`` of the layout without the fruit at ``(x, y)``
+    (``stationary=False`` only)."""
+
+    reward_fn: RewardFn
+    rewards: np.ndarray
+    successors: np.ndarray
+    pose_index: np.ndarray
+    shift: float
+    value: np.ndarray
+    tolerance: float
+    after: dict
+
+
 class FruitLearner:
     """Value iteration over the agent's poses on the current Fruit layout, each step.
 
@@ -148,11 +175,19 @@ class FruitLearner:
     up fruit for any loop of positive reward noise (every step after a pick-up is lost), so it
     cannot optimise a learned reward; chosen on the ``val`` task (docs/decisions.md).
 
+    The plan of a layout depends on nothing else (the reward is a deterministic function of
+    its inputs, as the agent protocol says), so it is computed once per layout and reward
+    and kept (``cache_plans``).
+
     Arguments:
         env_id: the env (for its true reward).
         reward_fn: the reward planned on; ``None``: the true reward of the episode's task.
         gamma: the planning discount, the expert planner's.
         stationary: plan on a stationary layout (see above).
+        cache_plans: keep each layout's plan (rewards, successors, ``V``) for the next steps;
+            the layout changes only at a pick-up, so most steps only read ``Q`` at the
+            agent's pose. ``False`` re-plans every step (the reference the cache is tested and
+            timed against; the same Q-values and actions, bit for bit).
     """
 
     n_actions = 4
@@ -163,10 +198,13 @@ class FruitLearner:
         reward_fn: RewardFn | None,
         gamma: float = PLANNER_GAMMA,
         stationary: bool = True,
+        cache_plans: bool = True,
     ):
         self.env_id, self.gamma, self.stationary = env_id, gamma, stationary
         self.true_reward = reward_fn is None
         self.reward_fn = reward_fn
+        self.cache_plans = cache_plans
+        self._plans: OrderedDict[tuple, _LayoutPlan] = OrderedDict()
 
     def start_episode(self, env) -> None:
         """Read the episode's task, for the true reward."""
@@ -191,19 +229,52 @@ class FruitLearner:
         direction = int(grid[x, y, 2])
         layout = grid.copy()
         layout[x, y] = (EMPTY_CELL, 0, 0)
-        rewards, successors, pose_index = self._transitions(layout)
-        shift = float(np.median(rewards))
-        value = self._value_iteration(rewards - shift, successors)
-        root = pose_index[x, y, direction]
-        following = np.where(successors[root] >= 0, value[successors[root]], 0.0)
-        q = rewards[root] - shift + self.gamma * following
+        plan = self._layout_plan(layout)
+        root = plan.pose_index[x, y, direction]
+        successors = plan.successors[root]
+        following = np.where(successors >= 0, plan.value[successors], 0.0)
+        q = plan.rewards[root] - plan.shift + self.gamma * following
         fx, fy = np.array([x, y]) + DIRECTION_STEPS[direction]
         if not self.stationary and grid[fx, fy, 0] == FRUIT_CELL:  # the layout without it
-            layout[fx, fy] = (EMPTY_CELL, 0, 0)
-            after_rewards, after_successors, after_index = self._transitions(layout)
-            after = self._value_iteration(after_rewards - shift, after_successors)
-            q[PICKUP] += self.gamma * after[after_index[x, y, direction]]
-        return q + shift / (1 - self.gamma), tie_tolerance(rewards)
+            after = plan.after.get((int(fx), int(fy)))
+            if after is None:
+                layout[fx, fy] = (EMPTY_CELL, 0, 0)
+                after_rewards, after_successors, after_index = self._transitions(layout)
+                value = self._value_iteration(after_rewards - plan.shift, after_successors)
+                after = (value, after_index)
+                if self.cache_plans:
+                    plan.after[(int(fx), int(fy))] = after
+            value, after_index = after
+            q[PICKUP] += self.gamma * value[after_index[x, y, direction]]
+        return q + plan.shift / (1 - self.gamma), plan.tolerance
+
+    def _layout_plan(self, layout: np.ndarray) -> _LayoutPlan:
+        """The plan of ``layout`` (no agent on it), from the cache when this reward, discount
+        and model have planned it before (the last ``PLAN_CACHE`` layouts). A plan is a
+        function of these alone, so a step that picks no fruit only reads it."""
+        key = (layout.dtype.str, layout.shape, layout.tobytes(), self.gamma, self.stationary)
+        plan = self._plans.get(key) if self.cache_plans else None
+        if plan is not None and plan.reward_fn is self.reward_fn:
+            self._plans.move_to_end(key)
+            return plan
+        rewards, successors, pose_index = self._transitions(layout)
+        shift = float(np.median(rewards))
+        plan = _LayoutPlan(
+            reward_fn=self.reward_fn,
+            rewards=rewards,
+            successors=successors,
+            pose_index=pose_index,
+            shift=shift,
+            value=self._value_iteration(rewards - shift, successors),
+            tolerance=tie_tolerance(rewards, shift),
+            after={},
+        )
+        if self.cache_plans:
+            self._plans[key] = plan
+            self._plans.move_to_end(key)
+            while len(self._plans) > PLAN_CACHE:
+                self._plans.popitem(last=False)
+        return plan
 
     def _transitions(self, layout: np.ndarray):
         """Rewards ``(P, 4)`` of every pose and action on ``layout`` (no agent on it), the
@@ -242,16 +313,22 @@ class FruitLearner:
         return rewards, successors, pose_index
 
     def _value_iteration(self, rewards: np.ndarray, successors: np.ndarray) -> np.ndarray:
-        """``V`` of every pose; converged to 1e-12 of the rewards' largest magnitude."""
-        value = np.zeros(len(rewards))
-        done = successors < 0
-        scale = float(np.max(np.abs(rewards)))
+        """``V`` of every pose; converged to 1e-12 of the rewards' largest magnitude.
+
+        The sweep ``V <- max_a r + gamma V(s')`` (``V(s') = 0`` after a plan's end) runs about
+        120 times on a few hundred numbers, so numpy's per-call overhead is most of its cost:
+        a plan's end reads a zero kept past the last pose (no ``np.where``) and the reductions
+        are the ufuncs' own (``np.max`` is a slow wrapper of them). The operations and their
+        order are unchanged, so ``V`` is the same to the bit."""
+        n = len(rewards)
+        index = np.where(successors < 0, n, successors)
+        value = np.zeros(n + 1)  # value[n]: the zero after a plan's end
+        threshold = 1e-12 * float(np.max(np.abs(rewards)))
         while True:
-            q = rewards + self.gamma * np.where(done, 0.0, value[successors])
-            new = q.max(axis=1)
-            if np.max(np.abs(new - value)) <= 1e-12 * scale:
+            new = np.maximum.reduce(rewards + self.gamma * value[index], axis=1)
+            if np.abs(new - value[:n]).max() <= threshold:
                 return new
-            value = new
+            value[:n] = new
 
 
 # ---------------------------------------------------------------------- driving
