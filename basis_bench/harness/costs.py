@@ -26,7 +26,8 @@ the date: ``<results>/costs.json`` where a calibration wrote one, else the commi
 The unit costs are CPU seconds (``time.process_time``, every job being single-threaded), so a
 calibration on a busy machine still measures them. Preparation runs in the driver, then the
 groups on ``workers`` processes in order (the pool's schedule): the wall time with a free core
-per worker is the preparation plus the groups' makespan; at the current load each worker gets
+per worker is, seed by seed, the seed's preparation plus its groups' makespan (the sweep's
+schedule, :mod:`basis_bench.harness.sweep`); at the current load each worker gets
 :func:`cpu_share` of a core, and the plan prints that wall time too. CPU hours are the sum.
 :func:`project_cells` gives the time limit of :mod:`basis_bench.harness.sweep` each cell's
 projected seconds, from measured records of the same agent and env where there are some.
@@ -398,8 +399,10 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=Non
             result.cells[cell.cell_id] = phases
             for phase, seconds in phases.items():
                 row[phase] += seconds
+    prepare_s: dict[tuple, float] = {}
     for (env_id, seed), n in largest.items():
         row, env = result.envs[env_id], costs.get("envs", {}).get(env_id)
+        before = row["demonstrations"] + row["references"]
         wanted = [(demo_dataset_id(env_id, spec.task, seed), n)]
         if (env_id, seed) in mt_irl_seeds:  # mt-irl's demonstrations of every pre-training task
             collection = pretraining_demo_seed(seed)
@@ -429,9 +432,16 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=Non
                 + random * env["random_episode_s"]
                 + learner * env["learner_episode_s"]
             )
-    prepare = sum(r["demonstrations"] + r["references"] for r in result.envs.values())
-    group_s = [sum(sum(result.cells[c.cell_id].values()) for c in g) for g in groups.values()]
-    result.wall_s = prepare + _makespan(group_s, workers)
+        prepare_s[(env_id, seed)] = row["demonstrations"] + row["references"] - before
+    # The sweep's schedule: (env, seed) by (env, seed), its preparation in the driver, then its
+    # groups on the workers.
+    batches: dict[tuple, list[float]] = defaultdict(list)
+    for (_agent, env_id, _task, seed), cells in groups.items():
+        batches[(env_id, seed)].append(sum(sum(result.cells[c.cell_id].values()) for c in cells))
+    result.wall_s = sum(
+        prepare_s.get(key, 0.0) + _makespan(batches.get(key, []), workers)
+        for key in dict.fromkeys([*largest, *batches])
+    )
     return result
 
 
@@ -494,7 +504,7 @@ def print_plan(result: Plan, spec: SweepSpec, costs: dict, console: Console) -> 
         f"projected wall time on {result.workers} worker(s): [bold]{_hours(result.wall_s)}"
         f"[/bold] ({result.wall_s / 3600:.2f} h) with a free core per worker; at the current "
         f"load ({result.share:.0%} of a core per worker): {_hours(result.loaded_wall_s)} "
-        "(preparation in the driver, then the groups in order)"
+        "(seed by seed: its preparation in the driver, then its groups in order)"
     )
     console.print(
         f"unit costs: CPU seconds measured {costs.get('measured', '?')} on "

@@ -9,7 +9,8 @@
 2. writes the **manifest** (spec and cell ids) and sorts the cells: a cell whose record reads,
    follows the schema, has status ``ok`` and the same settings is done; a missing, corrupted,
    invalid, stale or failed record is redone;
-3. **prepares** datasets and references (see :mod:`basis_bench.harness.data`) for the cells to do;
+3. **prepares** datasets and references (see :mod:`basis_bench.harness.data`) for the cells to do
+   of one (env, task, seed) at a time, then
 4. **runs** them, grouped by (agent, env, task, seed) so one pre-training serves every
    demonstration count of the group (cached by :func:`~basis_bench.agents.pretrain_or_load`):
    here (``workers=1``), in a spawned process pool, or on Ray (``backend="ray"``; see
@@ -466,32 +467,44 @@ def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, pr
     if not to_do:
         return
     cells = [c for c, _ in to_do]
-    prepare(
-        spec,
-        paths,
-        cells,
-        console if progress else None,
-        warn=lambda line: console.print(f"[yellow]{escape(line)}[/yellow]", soft_wrap=True),
-    )
-    job, (deadline, project) = run_group, limit
-    if deadline is not None:
-        projected = project(spec, paths, cells) if project is not None else {}
-        job = functools.partial(run_group, limits=Limits(deadline, projected))
-    with _Display(console, result.total, len(done), progress) as display:
-        run.display = display
-        try:
-            run_groups(
-                backend,
-                job,
-                _groups(cells),
-                spec.to_dict(),
-                paths,
-                workers=workers,
-                address=address,
-                on_event=run.event,
-            )
-        finally:
-            run.display = None
+    deadline, project = limit
+    projected = project(spec, paths, cells) if deadline is not None and project else {}
+    for batch in _seed_batches(cells):
+        prepare(
+            spec,
+            paths,
+            batch,
+            console if progress else None,
+            warn=lambda line: console.print(f"[yellow]{escape(line)}[/yellow]", soft_wrap=True),
+        )
+        job = run_group
+        if deadline is not None:
+            job = functools.partial(run_group, limits=Limits(deadline, projected))
+        finished = result.total - len(run.left())
+        with _Display(console, result.total, finished, progress) as display:
+            run.display = display
+            try:
+                run_groups(
+                    backend,
+                    job,
+                    _groups(batch),
+                    spec.to_dict(),
+                    paths,
+                    workers=workers,
+                    address=address,
+                    on_event=run.event,
+                )
+            finally:
+                run.display = None
+
+
+def _seed_batches(cells: list[Cell]) -> list[list[Cell]]:
+    """``cells`` by (env, task, seed), in order: each batch's datasets and references are
+    prepared just before its cells run, so a sitting prepares only the seeds it reaches."""
+    batches: dict[tuple, list[Cell]] = defaultdict(list)
+    for cell in cells:
+        batches[(cell.env_id, cell.task, cell.seed)].append(cell)
+    return list(batches.values())
 
 
 class _Run:
