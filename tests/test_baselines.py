@@ -472,3 +472,33 @@ def test_iq_learn_with_a_target_network(demo_root, tmp_path):
     )
     assert agent.online_used and problem.steps_used > 0
     assert np.isfinite(agent.fit_log[-1]["loss"])
+
+
+@pytest.mark.parametrize(
+    ("label", "overrides"),
+    [
+        ("iq-learn", {}),
+        ("iq-learn", {"target_update_interval": 2}),
+        ("iq-learn-offline", {}),
+        ("iql", {}),
+    ],
+)
+def test_encoding_the_grids_once_gives_the_same_fit_bit_for_bit(
+    label, overrides, demo_root, tmp_path, monkeypatch
+):
+    """IQ-Learn's and IQL's fit encode the demonstrations' grids once
+    (``encoded_inputs``); with no encoded inputs the networks encode every batch, the loop as
+    it was: the same batches, losses and parameters, bit for bit (online iq-learn encodes its
+    replay samples per step)."""
+    module = get_agent_class(label).__module__
+    runs = []
+    for encode_once in (True, False):
+        if not encode_once:
+            monkeypatch.setattr(f"{module}.encoded_inputs", lambda net, demos: {})
+        agent, _, _ = _run(label, FRUIT, demo_root, tmp_path / str(encode_once), 40, **overrides)
+        nets = [agent.net] if label.startswith("iq-learn") else list(agent.nets.values())
+        runs.append(([p.detach().clone() for n in nets for p in n.parameters()], agent.fit_log))
+    (params, log), (old_params, old_log) = runs
+    assert log == old_log
+    assert len(params) == len(old_params)
+    assert all(torch.equal(a, b) for a, b in zip(params, old_params, strict=True))

@@ -42,6 +42,8 @@ __all__ = [
     "MultiTaskCollector",
     "ReplayBuffer",
     "ReplayCollector",
+    "action_net_forward",
+    "encoded_inputs",
     "fit_updates",
     "gradient_step",
     "linear_schedule",
@@ -74,6 +76,31 @@ def gradient_step(
     loss.backward()
     nn.utils.clip_grad_norm_(parameters, max_norm)
     optimizer.step()
+
+
+def encoded_inputs(net: nn.Module, demos: DemoArrays) -> dict[str, torch.Tensor]:
+    """The trunk's input encoding of every demonstration's ``obs`` and ``next_obs``, computed
+    once per fit, as ``{"obs_input": ..., "next_obs_input": ...}`` (index its rows like the
+    batch's); empty where the trunk has no ``encode`` (Fruit's trunk is ``convs(encode(obs))``
+    and ``encode`` a pure, row-wise function of the grid, so a batch's rows of it are bit for
+    bit the encoding of the batch)."""
+    trunk = getattr(net, "trunk", None)
+    if not hasattr(trunk, "encode"):
+        return {}
+    with torch.no_grad():
+        return {
+            "obs_input": trunk.encode(demos.obs),
+            "next_obs_input": trunk.encode(demos.next_obs),
+        }
+
+
+def action_net_forward(net: nn.Module, batch: Mapping[str, torch.Tensor], key: str):
+    """An :class:`~basis_bench.agents.networks.ActionNet`'s ``net(batch[key])``, from the
+    encoded input ``batch[key + "_input"]`` where the fit computed it (:func:`encoded_inputs`):
+    the same values, without encoding the grids again."""
+    if key + "_input" in batch:
+        return net.q_head(net.trunk.convs(batch[key + "_input"]))
+    return net(batch[key])
 
 
 @contextlib.contextmanager

@@ -54,7 +54,14 @@ from basis_bench.agents.common import (
 )
 from basis_bench.agents.networks import observation_tensor
 from basis_bench.agents.protocol import Agent, AgentConfig, IRLProblem
-from basis_bench.agents.training import DemoArrays, ReplayCollector, fit_updates, gradient_step
+from basis_bench.agents.training import (
+    DemoArrays,
+    ReplayCollector,
+    action_net_forward,
+    encoded_inputs,
+    fit_updates,
+    gradient_step,
+)
 
 __all__ = ["IQLearnAgent", "IQLearnConfig", "IQLearnOfflineAgent", "IQLearnOfflineConfig"]
 
@@ -158,6 +165,7 @@ class IQLearnAgent(NoPretraining, Agent):
         collector = ReplayCollector(problem, num_envs, seed=self.seed) if online else None
         budget = problem.steps_left
         self.net, self.fit_log, self.online_used = net, [], online
+        inputs = encoded_inputs(net, demos)  # the demonstrations' grids encoded once
         with fit_updates(
             problem,
             self.fit_log,
@@ -169,7 +177,7 @@ class IQLearnAgent(NoPretraining, Agent):
             for step in loop:
                 if collector is not None:
                     self._collect(collector, budget * (step + 1) // steps, budget, rng)
-                losses = self._update(net, target, optimizer, demos, collector, rng)
+                losses = self._update(net, target, optimizer, demos, collector, rng, inputs)
                 if target is not None and (step + 1) % cfg.target_update_interval == 0:
                     target.load_state_dict(net.state_dict())
                 loop.record(losses, env_steps=problem.steps_used)
@@ -215,27 +223,39 @@ class IQLearnAgent(NoPretraining, Agent):
         demos: DemoArrays,
         collector: ReplayCollector | None,
         rng: np.random.Generator,
+        inputs: dict[str, torch.Tensor] | None = None,
     ) -> dict[str, float]:
+        """One gradient step; ``inputs``: the demonstrations' encoded grids
+        (:func:`~basis_bench.agents.training.encoded_inputs`), which spare encoding them again
+        (the same values)."""
         cfg = self.config
         online = collector is not None and collector.buffer.size > 0
         n_expert = cfg.batch_size // 2 if online else cfg.batch_size
-        e = demos.sample(rng, n_expert)
-        obs, actions, next_obs = e["obs"], e["actions"], e["next_obs"]
-        not_terminated = e["not_terminated"]
+        idx = demos.sample_indices(rng, n_expert)  # the draws of demos.sample
+        e = demos.batch(idx)
+        rows = torch.from_numpy(np.asarray(idx, dtype=np.int64))
+        b = {"obs": e["obs"], "next_obs": e["next_obs"]}
+        b.update({key: values[rows] for key, values in (inputs or {}).items()})
+        actions, not_terminated = e["actions"], e["not_terminated"]
         if online:
             p = collector.buffer.sample(cfg.batch_size - len(actions))
-            obs = torch.cat([obs, p["obs"]])
+            for key in ("obs", "next_obs"):
+                b[key] = torch.cat([b[key], p[key]])
+                if key + "_input" in b:
+                    policy_input = net.trunk.encode(p[key])
+                    b[key + "_input"] = torch.cat([b[key + "_input"], policy_input])
             actions = torch.cat([actions, p["actions"]])
-            next_obs = torch.cat([next_obs, p["next_obs"]])
             not_terminated = torch.cat([not_terminated, 1.0 - p["terminated"]])
         expert = torch.arange(len(actions)) < len(e["actions"])
+        n = len(actions)
         if target is None:  # one pass for s and s', the gradient reaches V(s')
-            both = net(torch.cat([obs, next_obs]))
-            q, next_q = both[: len(obs)], both[len(obs) :]
+            both = {k: torch.cat([b[k], b["next_" + k]]) for k in ("obs", "obs_input") if k in b}
+            both = action_net_forward(net, both, "obs")
+            q, next_q = both[:n], both[n:]
         else:
-            q = net(obs)
+            q = action_net_forward(net, b, "obs")
             with torch.no_grad():
-                next_q = target(next_obs)
+                next_q = action_net_forward(target, b, "next_obs")
         terms = iq_learn_terms(
             q,
             actions,

@@ -47,7 +47,13 @@ from basis_bench.agents.common import (
     resolve_gradient_steps,
 )
 from basis_bench.agents.protocol import Agent, AgentConfig, IRLProblem
-from basis_bench.agents.training import DemoArrays, fit_updates, soft_update
+from basis_bench.agents.training import (
+    DemoArrays,
+    action_net_forward,
+    encoded_inputs,
+    fit_updates,
+    soft_update,
+)
 
 __all__ = ["IQLAgent", "IQLConfig"]
 
@@ -111,6 +117,12 @@ class IQLAgent(NoPretraining, Agent):
         steps = resolve_gradient_steps(problem, cfg.gradient_steps)
         rng = np.random.default_rng([self.seed, 3])
         self.nets, self.fit_log = nets, []
+        inputs = encoded_inputs(nets["q"], demos)  # the grids encoded once (the same trunks)
+
+        def sample() -> dict[str, torch.Tensor]:
+            idx = demos.sample_indices(rng, cfg.batch_size)  # the draws of demos.sample
+            rows = torch.from_numpy(np.asarray(idx, dtype=np.int64))
+            return {**demos.batch(idx), **{k: v[rows] for k, v in inputs.items()}}
 
         def heldout(held: DemoArrays) -> torch.Tensor:
             # The behaviour classifier's cross-entropy: the one term fit to the data itself. The
@@ -128,9 +140,7 @@ class IQLAgent(NoPretraining, Agent):
             state=[*nets.values(), *targets.values()],
         ) as loop:
             for _ in loop:
-                loop.record(
-                    self.update(nets, targets, optimizer, demos.sample(rng, cfg.batch_size))
-                )
+                loop.record(self.update(nets, targets, optimizer, sample()))
         for net in nets.values():
             net.eval()
 
@@ -157,12 +167,14 @@ class IQLAgent(NoPretraining, Agent):
 
     def losses(self, nets: dict, targets: dict, b: dict) -> tuple[dict, dict]:
         """``(the four regressions' losses and their total, each network's outputs)`` on a
-        batch of demonstrations."""
+        batch of demonstrations (with ``obs_input`` and ``next_obs_input``, the encoded grids
+        of :func:`~basis_bench.agents.training.encoded_inputs`, the networks start from
+        those)."""
         cfg = self.config
         with torch.no_grad():
-            next_q_target = targets["q"](b["next_obs"])
-            reward_target = targets["reward"](b["obs"])
-        outputs = {k: nets[k](b["obs"]) for k in NETWORKS}
+            next_q_target = action_net_forward(targets["q"], b, "next_obs")
+            reward_target = action_net_forward(targets["reward"], b, "obs")
+        outputs = {k: action_net_forward(nets[k], b, "obs") for k in NETWORKS}
         losses = iql_losses(
             logits=outputs["classifier"],
             q_shift=outputs["shifted_q"],
