@@ -255,23 +255,52 @@ def _fruit_demonstrations(transitions: int, seed: int):
 
 
 def _action_net(agent):
-    return agent.net, list(agent.net.parameters()), agent.config.batch_size
+    net = agent.net
+    return (lambda b: net(b["obs"])), list(net.parameters()), agent.config.batch_size
+
+
+def _iq_learn_net(agent):
+    """IQ-Learn needs ``Q(s, .)`` and ``Q(s', .)``: with ``V(s')`` from ``Q`` itself (the
+    default), one forward on the 2B rows ``[s; s']`` with the gradient through both; with a
+    target network, ``Q(s, .)`` with gradient and ``Q~(s', .)`` without (the same network's
+    cost)."""
+    import torch
+
+    net = agent.net
+
+    def forward(b):
+        if not agent.config.target_update_interval:
+            return net(torch.cat([b["obs"], b["next_obs"]]))
+        with torch.no_grad():
+            net(b["next_obs"])
+        return net(b["obs"])
+
+    return forward, list(net.parameters()), agent.config.batch_size
 
 
 def _iql_nets(agent):
-    nets = list(agent.nets.values())
+    """IQL's four networks on ``s`` with gradient, and its two target networks (copies of
+    ``Q`` and ``r``) on ``s'`` and ``s`` without."""
+    import torch
 
-    def forward(obs):
-        return [net(obs) for net in nets]
+    nets = agent.nets
 
-    return forward, [p for net in nets for p in net.parameters()], agent.config.batch_size
+    def forward(b):
+        with torch.no_grad():
+            nets["q"](b["next_obs"])
+            nets["reward"](b["obs"])
+        return [net(b["obs"]) for net in nets.values()]
+
+    params = [p for net in nets.values() for p in net.parameters()]
+    return forward, params, agent.config.batch_size
 
 
 def _successor_features(agent):
     irl = agent._irl  # the fitted psi_e and w_e (BasisAgent.fit)
     psi_net, w_e, code = irl["psi"], irl["w"], irl["code"]
 
-    def forward(obs):
+    def forward(b):
+        obs = b["obs"]
         return (psi_net.psi(psi_net.trunk(obs), code.expand(len(obs), -1)) * w_e).sum(-1)
 
     params = [*psi_net.trunk.parameters(), *psi_net.psi_head.parameters(), w_e]
@@ -281,8 +310,8 @@ def _successor_features(agent):
 def _task_q_net(agent):
     net, code = agent._irl["net"], agent._irl["code"]  # BasisNoSFAgent.fit
 
-    def forward(obs):
-        return net(obs, code.expand(len(obs), -1))
+    def forward(b):
+        return net(b["obs"], code.expand(len(b["obs"]), -1))
 
     return forward, list(net.parameters()), agent.config.irl_batch_size
 
@@ -293,18 +322,25 @@ FLOOR_NETWORKS: Mapping[str, Callable] = MappingProxyType(
         "basis-no-sf": _task_q_net,
         "basis-no-pretrain": _successor_features,
         "bc": _action_net,
-        "iq-learn": _action_net,
-        "iq-learn-offline": _action_net,
+        "iq-learn": _iq_learn_net,
+        "iq-learn-offline": _iq_learn_net,
         "iql": _iql_nets,
         "mt-irl": _successor_features,
     }
 )
-"""Each built-in agent's network as its ``fit`` trains it: ``f(fitted agent) -> (forward(obs)
--> logits or a list of them, trained parameters, the fit's batch size)``."""
+"""Each built-in agent's network as its ``fit`` trains it: ``f(fitted agent) -> (forward(batch)
+-> logits or a list of them, trained parameters, the fit's batch size)``; ``batch`` holds
+``obs`` and ``next_obs`` (raw observations) of ``batch size`` demonstrations. ``forward`` runs
+the network work the algorithm needs on them: IQ-Learn's ``Q`` on ``s`` and ``s'``
+(:func:`_iq_learn_net`), IQL's target networks (:func:`_iql_nets`); the BASIS family's floors
+are psi on ``s`` alone (their target's forward on ``s'`` is not counted: a floor faster than
+the algorithm's minimum, a ratio lower than its true one)."""
 
 
-def floor_steps_per_second(forward, parameters, obs, actions, steps: int) -> float:
-    """Bare gradient steps per second: forward, cross-entropy, backward, Adam, on one batch."""
+def floor_steps_per_second(forward, parameters, batch, actions, steps: int) -> float:
+    """Bare gradient steps per second: ``forward(batch)``, cross-entropy (an output of ``k``
+    times the batch's rows against the actions repeated ``k`` times), backward, Adam, on one
+    batch."""
     import torch
     import torch.nn.functional as F
 
@@ -312,9 +348,9 @@ def floor_steps_per_second(forward, parameters, obs, actions, steps: int) -> flo
     start = time.perf_counter()
     for _ in range(steps):
         optimizer.zero_grad(set_to_none=True)
-        out = forward(obs)
+        out = forward(batch)
         outs = out if isinstance(out, list) else [out]
-        sum(F.cross_entropy(o, actions) for o in outs).backward()
+        sum(F.cross_entropy(o, actions.repeat(len(o) // len(actions))) for o in outs).backward()
         optimizer.step()
     return steps / (time.perf_counter() - start)
 
@@ -366,8 +402,13 @@ def _torch_threads(n: int):
 
 def irl_updates(scale: float = 1.0, seed: int = 0) -> list[Comparison]:
     """Each built-in agent's IRL gradient step inside its real ``fit`` on 10,000 Fruit
-    demonstrations, against the floor: a bare step of the same network at the same batch size;
-    torch on one thread, as in the harness's jobs."""
+    demonstrations, against the floor: a bare forward, cross-entropy, backward and Adam step of
+    the same network at the same batch size, on the inputs the algorithm runs it on
+    (:data:`FLOOR_NETWORKS`: IQ-Learn's ``Q`` on ``s`` and ``s'``, 2x the batch's rows; IQL's
+    four networks and its two targets without gradient). The floor's forward is the network's
+    own on the raw observations, the grid encoding included; the fits of BASIS, IQ-Learn and
+    IQL encode the demonstrations once (the same values) and skip it per step. Torch on one
+    thread, as in the harness's jobs."""
     with _torch_threads(1):
         return _irl_updates(scale, seed)
 
@@ -385,9 +426,12 @@ def _irl_updates(scale: float, seed: int) -> list[Comparison]:
         def floor(agent, network=network):
             forward, parameters, batch_size = network(agent)
             idx = np.random.default_rng(seed).integers(len(demos), size=batch_size)
-            obs = observation_tensor(np.asarray(demos.observations)[idx])
+            batch = {
+                "obs": observation_tensor(np.asarray(demos.observations)[idx]),
+                "next_obs": observation_tensor(np.asarray(demos.next_observations)[idx]),
+            }
             actions = torch.as_tensor(np.asarray(demos.actions, dtype=np.int64)[idx])
-            return floor_steps_per_second(forward, parameters, obs, actions, steps)
+            return floor_steps_per_second(forward, parameters, batch, actions, steps)
 
         fit_speed, floor_speed = fit_and_floor(name, demos, steps, seed, floor)
         results.append(
