@@ -398,7 +398,10 @@ class DrivingLearner:
         n, obs = self.env.action_space.n, np.asarray(obs)
         if not np.any(obs):  # crashed: the absorbing state, where no action matters
             return np.zeros(n), np.inf
-        rollouts = self._reference_rollouts if self.reference else self._tree_rollouts
+        # The tree recognises states by highway-env's road (fingerprint); another simulator
+        # (the tests' toy env) gets the straightforward search, whose scores are the same.
+        tree = not self.reference and hasattr(self.env, "road")
+        rollouts = self._tree_rollouts if tree else self._reference_rollouts
         observations, actions, rewards = rollouts(obs)
         if self.reward_fn is not None:
             rewards = evaluate_reward(

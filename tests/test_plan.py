@@ -204,3 +204,18 @@ def test_the_plan_projections_are_positive_and_add_up(toy_costs, tmp_path):
     assert one.wall_s == pytest.approx(prepare + cells)  # one worker: everything in turn
     assert prepare + cells / 2 <= two.wall_s < one.wall_s
     assert two.cpu_s() == pytest.approx(cpu)
+
+
+def test_a_sweep_runs_whole_seeds_in_batches_that_keep_every_worker_busy():
+    from basis_bench.harness.spec import Cell, seed_batches
+
+    def cells(agents, seeds):
+        return [
+            Cell(a, "BasisFruit-v1", "test", n, s) for s in seeds for a in agents for n in (1, 2)
+        ]
+
+    many = cells(["basis", "bc", "iql"], range(3))
+    assert [{c.seed for c in b} for b in seed_batches(many, 2)] == [{0}, {1}, {2}]
+    one = cells(["basis"], range(5))  # one group a seed: two seeds a batch for two workers
+    assert [sorted({c.seed for c in b}) for b in seed_batches(one, 2)] == [[0, 1], [2, 3], [4]]
+    assert sum(seed_batches(one, 2), []) == one  # every cell once, in order

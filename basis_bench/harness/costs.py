@@ -53,7 +53,7 @@ from rich.table import Table
 from basis_bench.budgets import Budgets
 from basis_bench.harness.evaluate import Paths
 from basis_bench.harness.records import RecordError, read_json, read_record, record_path
-from basis_bench.harness.spec import Cell, SweepSpec
+from basis_bench.harness.spec import Cell, SweepSpec, seed_batches
 from basis_bench.io import atomic_write_json
 
 __all__ = [
@@ -433,15 +433,15 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=Non
                 + learner * env["learner_episode_s"]
             )
         prepare_s[(env_id, seed)] = row["demonstrations"] + row["references"] - before
-    # The sweep's schedule: (env, seed) by (env, seed), its preparation in the driver, then its
-    # groups on the workers.
-    batches: dict[tuple, list[float]] = defaultdict(list)
-    for (_agent, env_id, _task, seed), cells in groups.items():
-        batches[(env_id, seed)].append(sum(sum(result.cells[c.cell_id].values()) for c in cells))
-    result.wall_s = sum(
-        prepare_s.get(key, 0.0) + _makespan(batches.get(key, []), workers)
-        for key in dict.fromkeys([*largest, *batches])
-    )
+    # The sweep's schedule (seed_batches): a batch's preparation in the driver, then its groups.
+    result.wall_s = 0.0
+    for batch in seed_batches(sorted(to_do, key=all_cells.index), workers):
+        keys = dict.fromkeys((c.env_id, c.seed) for c in batch)
+        group_s = [
+            sum(sum(result.cells[c.cell_id].values()) for c in groups[g])
+            for g in dict.fromkeys(c.group for c in batch)
+        ]
+        result.wall_s += sum(prepare_s.get(k, 0.0) for k in keys) + _makespan(group_s, workers)
     return result
 
 

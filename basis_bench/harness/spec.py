@@ -24,6 +24,7 @@ from basis_bench.metrics.coverage import RANDOM_SOURCE, expert_source
 from basis_bench.rollouts import RUN_SEEDS
 
 __all__ = [
+    "seed_batches",
     "MAX_DEMONSTRATIONS",
     "SCORED_EXPERT",
     "SCORED_TASKS",
@@ -361,6 +362,25 @@ class SweepSpec:
 
 EPIC_MEAN_SAMPLES = 16
 """EPIC's state pairs for the canonicalisation's expectations (``reward_scores``)."""
+
+
+def seed_batches(cells: Sequence[Cell], workers: int) -> list[list[Cell]]:
+    """``cells`` in batches of whole (env, task, seed)s, in order, each with at least
+    ``workers`` groups (cells sharing a pre-trained state) where there are that many: a sweep
+    prepares a batch's datasets and references just before its cells run, so a sitting
+    prepares only the seeds it reaches, and every worker has a group to run."""
+    batches: list[list[Cell]] = []
+    seeds: dict[tuple, list[Cell]] = {}
+    for cell in cells:
+        seeds.setdefault((cell.env_id, cell.task, cell.seed), []).append(cell)
+    groups = 0
+    for batch in seeds.values():
+        if not batches or groups >= workers:
+            batches.append([])
+            groups = 0
+        batches[-1].extend(batch)
+        groups += len({c.group for c in batch})
+    return batches
 
 
 def _listed(values) -> list | None:

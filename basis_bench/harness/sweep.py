@@ -78,7 +78,7 @@ from basis_bench.harness.records import (
     record_path,
     settings_sha256,
 )
-from basis_bench.harness.spec import Cell, SweepError, SweepSpec
+from basis_bench.harness.spec import Cell, SweepError, SweepSpec, seed_batches
 from basis_bench.io import atomic_write_json, describe_os_error
 from basis_bench.progress import progress_bar
 
@@ -469,7 +469,8 @@ def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, pr
     cells = [c for c, _ in to_do]
     deadline, project = limit
     projected = project(spec, paths, cells) if deadline is not None and project else {}
-    for batch in _seed_batches(cells):
+    # Ray's instance may hold more CPUs than --workers says: it gets every cell at once.
+    for batch in seed_batches(cells, workers) if backend == "local" else [cells]:
         prepare(
             spec,
             paths,
@@ -496,15 +497,6 @@ def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, pr
                 )
             finally:
                 run.display = None
-
-
-def _seed_batches(cells: list[Cell]) -> list[list[Cell]]:
-    """``cells`` by (env, task, seed), in order: each batch's datasets and references are
-    prepared just before its cells run, so a sitting prepares only the seeds it reaches."""
-    batches: dict[tuple, list[Cell]] = defaultdict(list)
-    for cell in cells:
-        batches[(cell.env_id, cell.task, cell.seed)].append(cell)
-    return list(batches.values())
 
 
 class _Run:
