@@ -369,7 +369,7 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
 
     from basis_bench.agents.registry import AgentError
     from basis_bench.harness.costs import project_cells
-    from basis_bench.harness.leaderboard import aggregate, load_results, render_table
+    from basis_bench.harness.leaderboard import load_results, render_board
     from basis_bench.harness.spec import SweepError
     from basis_bench.harness.sweep import run_sweep, sweep_name
 
@@ -432,7 +432,7 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
         from basis_bench.harness.paper_board import write_board
 
         records, _ = load_results(sweep_dir, task=spec.task)
-        render_table(aggregate(records), console, title=f"leaderboard ({name})", records=records)
+        render_board(records, console, title=f"leaderboard ({name})")
         written = write_board(records, sweep_dir / "leaderboard")
         console.print(f"leaderboard files: {escape(str(written[0].parent))}")
     return 1 if result.failed else 0
@@ -507,12 +507,7 @@ def _print_plateaus(spec, console: Console) -> None:
 
 def cmd_leaderboard(args: argparse.Namespace, console: Console) -> int:
     """Render the leaderboard of a results folder (table, README.md, CSV, plots)."""
-    from basis_bench.harness.leaderboard import (
-        aggregate,
-        grouping_warnings,
-        load_results,
-        render_table,
-    )
+    from basis_bench.harness.leaderboard import grouping_warnings, load_results, render_board
     from basis_bench.harness.paper_board import write_board
 
     if not args.results.is_dir():
@@ -545,7 +540,7 @@ def cmd_leaderboard(args: argparse.Namespace, console: Console) -> int:
         return 2
     for line in grouping_warnings(records):
         console.print(f"[yellow]warning:[/yellow] {escape(line)}")
-    render_table(aggregate(records), console, records=records)
+    render_board(records, console)
     if not args.no_files:
         written = write_board(records, out, plots=not args.no_plots)
         console.print("wrote " + ", ".join(escape(str(p)) for p in written))

@@ -9,6 +9,13 @@ over seeds, and below them, per env, the **reference rows** every record carries
 copy-the-prior, the learner's ceiling) and the reference rewards (constant, true, each
 pre-training task's, equal-weight, random-network).
 
+**Profiles.** The board has one section per profile (the record's ``profile``; ``custom`` for
+records without one), :func:`by_profile`'s order: ``paper`` (the headline result) first, then
+``quick`` (the README's main job), then the others by name, ``custom`` last. Each section is
+made from its profile's records alone: its rows, conditions, references, budgets, intervals and
+warnings never pool two profiles (:func:`write_leaderboard` calls :func:`aggregate` once per
+profile; :func:`aggregate` and :func:`conditions` take one profile's records).
+
 **Rows.** An agent row pools the records of one env, one agent and one set of settings: the
 agent is its ``name`` (the record's ``agent.name``, whatever the command line called it) and
 its class's name; the settings are the record's ``settings`` (budgets, evaluation sizes,
@@ -24,11 +31,12 @@ Each score's entry is the mean over seeds with a 95% interval from
 :func:`~basis_bench.metrics.aggregate.hierarchical_bootstrap_ci`: the value differences resample
 seeds, then evaluation episodes within each seed (each episode's paired difference, ceiling or
 expert minus the policy on the same start); the reward scores, one number per seed on its
-coverage set, resample seeds. :func:`write_leaderboard` writes ``README.md`` (per env: the
-conditions, the budgets each agent used, then one table per score, agents x demonstration
-counts with the reference rows below), ``leaderboard.csv`` (one line per row, reference rows
-included) and PNG plots, like the paper's figures, removing the plots of its own naming
-(``plots/<env id>-<plot>.png``) it no longer writes.
+coverage set, resample seeds. :func:`write_leaderboard` writes ``README.md`` (per profile,
+then per env: the conditions, the budgets each agent used, then one table per score, agents x
+demonstration counts with the reference rows below), ``leaderboard.csv`` (one line per profile
+and row, reference rows included) and PNG plots, like the paper's figures
+(``plots/<profile>-<env id>-<plot>.png``), removing the plots of its own naming it no longer
+writes (:data:`PLOT_FILE`).
 
 **The CSV's columns** (:data:`CSV_FIELDS`, in this order; new columns are only ever appended):
 
@@ -38,7 +46,8 @@ included) and PNG plots, like the paper's figures, removing the plots of its own
 * per score ``<score>_mean``, ``_std``, ``_ci_low``, ``_ci_high`` and, for reward scores,
   ``_beats_references``; then ``<name>_mean`` of :data:`MEANS`;
 * ``agent_class`` (``module:Class``), ``settings_hash`` (:func:`settings_hash`, 8 hex digits; for
-  reference rows the reference settings'), ``profile``;
+  reference rows the reference settings'), ``profile`` (the records' profile, one per row;
+  empty for ``custom`` records, which have none);
 * the budgets: ``pretrain_env_steps_budget``, ``pretrain_env_steps_used`` (empty: cached),
   ``irl_gradient_steps_budget``, ``irl_gradient_steps_used`` (early stopping: median and
   range over the row's records; empty where the agent reports none), ``irl_env_steps_budget``,
@@ -80,7 +89,10 @@ __all__ = [
     "aggregate",
     "conditions",
     "grouping_warnings",
+    "by_profile",
     "load_results",
+    "profile_of",
+    "render_board",
     "render_table",
     "settings_hash",
     "write_leaderboard",
@@ -210,9 +222,11 @@ def _name_and_class(record: dict) -> tuple[str, str]:
 
 
 def _seat(record: dict) -> tuple:
-    """A record's agent, settings and cell but the agent's spelling: one per row and seed."""
+    """A record's profile, agent, settings and cell but the agent's spelling: one per row and
+    seed (profiles are never pooled, so a record of another profile is no copy)."""
     cell = record["cell"]
     return (
+        profile_of(record),
         cell["env_id"],
         cell["task"],
         int(cell["n_demos"]),
@@ -234,6 +248,34 @@ def _unique(records: list[dict]) -> tuple[list[dict], dict[int, int]]:
     keep = set(chosen.values())
     dropped = {i: chosen[_seat(r)] for i, r in enumerate(records) if i not in keep}
     return [r for i, r in enumerate(records) if i in keep], dropped
+
+
+PROFILE_ORDER = ("paper", "quick")
+"""The profiles whose sections come first, in this order: the paper's (the headline result),
+then the README's main job; the others follow by name."""
+
+CUSTOM = "custom"
+"""The section of records without a profile (sweeps of custom settings)."""
+
+
+def profile_of(record: dict) -> str:
+    """The record's profile, :data:`CUSTOM` where it has none."""
+    return str(record.get("profile") or CUSTOM)
+
+
+def by_profile(records: list[dict]) -> list[tuple[str, list[dict]]]:
+    """``records`` split by :func:`profile_of`, the profiles in the README's order
+    (:data:`PROFILE_ORDER`, then the others by name, :data:`CUSTOM` last); the records of one
+    profile keep their order. Each profile gets its own rows: they are never pooled."""
+    groups: dict[str, list[dict]] = defaultdict(list)
+    for record in records:
+        groups[profile_of(record)].append(record)
+
+    def order(name: str) -> tuple:
+        first = PROFILE_ORDER.index(name) if name in PROFILE_ORDER else len(PROFILE_ORDER)
+        return (first, name == CUSTOM, name)
+
+    return [(name, groups[name]) for name in sorted(groups, key=order)]
 
 
 def _is_number(value) -> bool:
@@ -440,8 +482,18 @@ class _Agents:
 
 
 def grouping_warnings(records: list[dict]) -> list[str]:
-    """One line per agent whose records are split into several rows (two settings, or two
-    classes under one name), and per env with several reference settings."""
+    """One line per profile and agent whose records are split into several rows (two
+    settings, or two classes under one name), and per profile and env with several reference
+    settings; each line starts with its profile (profiles never share a row, so records of two
+    profiles are no reason for a warning)."""
+    return [
+        f"{profile} profile, {line}"
+        for profile, mine in by_profile(records)
+        for line in _profile_warnings(mine)
+    ]
+
+
+def _profile_warnings(records: list[dict]) -> list[str]:
     lines = list(_Agents(records).warnings)
     for env_id in sorted({r["cell"]["env_id"] for r in records}):
         found = sorted({reference_hash(r) for r in records if r["cell"]["env_id"] == env_id})
@@ -1075,6 +1127,17 @@ def render_table(
         console.print(table)
 
 
+def render_board(
+    records: list[dict], console: Console, title: str = "basis-bench leaderboard"
+) -> None:
+    """:func:`render_table` per profile (:func:`by_profile`: paper, quick, the others), each of
+    that profile's rows and conditions alone."""
+    if not records:
+        console.print("no results")
+    for profile, mine in by_profile(records):
+        render_table(aggregate(mine), console, title=f"{title} ({profile} profile)", records=mine)
+
+
 def _fmt(value, digits: int = 2) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
 
@@ -1108,79 +1171,149 @@ def _md(text: str) -> str:
     return text.replace("|", "\\|")
 
 
-def _markdown(rows: list[Row], records: list[dict], curves: Path | None = None) -> str:
-    """The leaderboard README; ``curves``: the folder of ``basis-bench curves`` plots to link
+Section = tuple[str, list[dict], list[Row]]
+"""One profile's part of the board: its name, its records and their rows (:func:`aggregate`)."""
+
+
+def _anchor(heading: str) -> str:
+    """The anchor GitHub gives a Markdown heading (its first occurrence)."""
+    text = re.sub(r"[^\w\- ]", "", heading.strip().lower())
+    return text.replace(" ", "-")
+
+
+def _plot_stem(profile: str, env_id: str) -> str:
+    """A plot's file name but the plot: ``<profile>-<env id>`` (``/`` and other characters
+    outside ``[A-Za-z0-9_.-]`` as ``-``: :data:`PLOT_FILE` matches it)."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "-", f"{profile}-{env_id}")
+
+
+def _profile_heading(profile: str) -> str:
+    return f"{profile} profile"
+
+
+def _profile_description(profile: str) -> str:
+    from basis_bench.harness.profiles import PROFILES
+
+    if profile in PROFILES:
+        return PROFILES[profile].description
+    if profile == CUSTOM:
+        return "sweeps run without a profile (settings given on the command line)"
+    return "a profile this version of basis-bench does not define"
+
+
+def _markdown(
+    sections: list[Section], curves: Path | None = None, prefaces: dict | None = None
+) -> str:
+    """The leaderboard README: one section per profile (``sections``' order), each with its
+    env sections; ``prefaces``: Markdown per profile placed at the top of its section (the
+    paper's claims); ``curves``: the folder of ``basis-bench curves`` plots to link
     (``<env id>.png``, where one exists)."""
-    records, _ = _unique(records)
     lines = ["# basis-bench leaderboard", "", INTRO, ""]
+    lines += ["One section per profile, each from that profile's records alone (never pooled):", ""]
+    lines += [
+        f"* [{profile}](#{_anchor(_profile_heading(profile))}) ({len(records)} records): "
+        f"{_profile_description(profile)}."
+        for profile, records, _ in sections
+    ]
+    lines.append("")
+    for profile, records, rows in sections:
+        lines += _profile_lines(profile, rows, records, curves, (prefaces or {}).get(profile))
+    return "\n".join(lines) + "\n"
+
+
+def _profile_lines(
+    profile: str, rows: list[Row], records: list[dict], curves: Path | None, preface: str | None
+) -> list[str]:
+    """One profile's section: its records' code versions, ``preface``, then per env its
+    conditions, budgets, tables and plots (:func:`_env_lines`)."""
     versions = sorted(
         {str((r["provenance"].get("package_versions") or {}).get("basis-bench")) for r in records}
     )
     revisions = sorted({str(r["provenance"].get("git_revision")) for r in records})
-    lines += [
-        f"Records: {len(records)}; basis-bench {', '.join(versions)}; "
-        f"git {', '.join(rev[:12] for rev in revisions)}.",
+    description = _profile_description(profile)
+    lines = [
+        f"## {_profile_heading(profile)}",
+        "",
+        f"{description[:1].upper()}{description[1:]}. Records: {len(records)}; "
+        f"basis-bench {', '.join(versions)}; git {', '.join(rev[:12] for rev in revisions)}.",
         "",
     ]
+    if preface:
+        lines += [preface.strip("\n"), ""]
     for env_id in sorted({r.env_id for r in rows}):
         env_rows = [r for r in rows if r.env_id == env_id]
-        agent_rows = [r for r in env_rows if r.kind == AGENT]
-        counts = sorted({r.n_demos for r in agent_rows})
-        agents = sorted({r.agent for r in agent_rows}, key=lambda a: (a.count(":"), a))
-        by = {(r.agent, r.n_demos): r for r in agent_rows}
-        cond = conditions(records, env_id)
-        lines += [f"## {env_id}", "", *_conditions_lines(cond)]
-        if curves is not None and (curves / f"{env_id}.png").is_file():
-            lines.append(
-                f"* **Pre-training learning curves** (where the pre-training budget stands): "
-                f"[curves/{env_id}.png](curves/{env_id}.png), data in "
-                f"[curves/{env_id}.json](curves/{env_id}.json)."
-            )
-        lines += ["", "Budgets:", ""]
-        lines += [*_budget_lines(cond), ""]
-        policies = [r for r in env_rows if r.kind == POLICY]
-        rewards = [r for r in env_rows if r.kind == REWARD]
-        for metric in METRICS:
-            title = f"### {env_id}: {metric.title} {'↓' if metric.lower_is_better else '↑'}"
-            lines += [title, ""]
-            for group in sorted({r.settings for r in rewards}) if metric in REWARD_SCORES else ():
-                best = _best_reference([r for r in rewards if r.settings == group], metric)
-                if best is not None:
-                    lines += [
-                        f"`*`: beats the best reference reward row other than `true` "
-                        f"(`{_md(best[0])}`, {best[1]:.{metric.digits}f}).",
-                        "",
-                    ]
-            lines.append("| row | " + " | ".join(f"{n} demos" for n in counts) + " |")
-            lines.append("| --- |" + " --- |" * len(counts))
-            for agent in agents:
-                cells = []
-                for n in counts:
-                    row = by.get((agent, n))
-                    if row is None:
-                        cells.append("")
-                        continue
-                    cells.append(_cell(row, metric) + _seeds_note(row, cond))
-                lines.append(f"| {_md(agent)} | " + " | ".join(cells) + " |")
-            below = rewards if metric in REWARD_SCORES else policies
-            if metric.key == "reoptimised_value_difference":
-                below = policies + [r for r in rewards if r.stat(metric.key).seeds]
-            for row in below:
-                text = _cell(row, metric)
-                label = f"*{'policy' if row.kind == POLICY else 'reward'}: {_md(row.agent)}*"
-                lines.append(f"| {label} | " + " | ".join([text] * len(counts)) + " |")
-            lines.append("")
-        slug = env_id.replace("/", "-")
-        lines += [
-            f"![re-optimised value difference, {env_id}]"
-            f"(plots/{slug}-reoptimised-value-difference.png)",
-            f"![imitation value difference, {env_id}](plots/{slug}-imitation-value-difference.png)",
-            f"![EPIC distance, {env_id}](plots/{slug}-reward-epic.png)",
-            f"![affine MSE, {env_id}](plots/{slug}-reward-affine-mse.png)",
-            f"![behaviour, {env_id}](plots/{slug}-behaviour.png)",
-            "",
-        ]
-    return "\n".join(lines) + "\n"
+        lines += _env_lines(
+            env_id, f"{env_id} ({profile})", env_rows, records, curves, _plot_stem(profile, env_id)
+        )
+    return lines
+
+
+def _env_lines(
+    env_id: str,
+    title: str,
+    env_rows: list[Row],
+    records: list[dict],
+    curves: Path | None,
+    stem: str,
+) -> list[str]:
+    """One env's section of a profile: ``title`` its heading, ``stem`` its plots' file names
+    but the plot."""
+    agent_rows = [r for r in env_rows if r.kind == AGENT]
+    counts = sorted({r.n_demos for r in agent_rows})
+    agents = sorted({r.agent for r in agent_rows}, key=lambda a: (a.count(":"), a))
+    by = {(r.agent, r.n_demos): r for r in agent_rows}
+    cond = conditions(records, env_id)
+    lines = [f"### {title}", "", *_conditions_lines(cond)]
+    if curves is not None and (curves / f"{env_id}.png").is_file():
+        lines.append(
+            f"* **Pre-training learning curves** (where the pre-training budget stands): "
+            f"[curves/{env_id}.png](curves/{env_id}.png), data in "
+            f"[curves/{env_id}.json](curves/{env_id}.json)."
+        )
+    lines += ["", "Budgets:", ""]
+    lines += [*_budget_lines(cond), ""]
+    policies = [r for r in env_rows if r.kind == POLICY]
+    rewards = [r for r in env_rows if r.kind == REWARD]
+    for metric in METRICS:
+        lines += [f"#### {title}: {metric.title} {'↓' if metric.lower_is_better else '↑'}", ""]
+        for group in sorted({r.settings for r in rewards}) if metric in REWARD_SCORES else ():
+            best = _best_reference([r for r in rewards if r.settings == group], metric)
+            if best is not None:
+                lines += [
+                    f"`*`: beats the best reference reward row other than `true` "
+                    f"(`{_md(best[0])}`, {best[1]:.{metric.digits}f}).",
+                    "",
+                ]
+        lines.append("| row | " + " | ".join(f"{n} demos" for n in counts) + " |")
+        lines.append("| --- |" + " --- |" * len(counts))
+        for agent in agents:
+            cells = []
+            for n in counts:
+                row = by.get((agent, n))
+                if row is None:
+                    cells.append("")
+                    continue
+                cells.append(_cell(row, metric) + _seeds_note(row, cond))
+            lines.append(f"| {_md(agent)} | " + " | ".join(cells) + " |")
+        below = rewards if metric in REWARD_SCORES else policies
+        if metric.key == "reoptimised_value_difference":
+            below = policies + [r for r in rewards if r.stat(metric.key).seeds]
+        for row in below:
+            text = _cell(row, metric)
+            label = f"*{'policy' if row.kind == POLICY else 'reward'}: {_md(row.agent)}*"
+            lines.append(f"| {label} | " + " | ".join([text] * len(counts)) + " |")
+        lines.append("")
+    lines += [
+        f"![{caption}, {title}](plots/{stem}-{name}.png)"
+        for caption, name in (
+            ("re-optimised value difference", "reoptimised-value-difference"),
+            ("imitation value difference", "imitation-value-difference"),
+            ("EPIC distance", "reward-epic"),
+            ("affine MSE", "reward-affine-mse"),
+            ("behaviour", "behaviour"),
+        )
+    ]
+    return [*lines, ""]
 
 
 def _seeds_note(row: Row, cond: dict) -> str:
@@ -1206,7 +1339,8 @@ RETIRED_PLOTS = ("value-difference", "reward-error")
 """Plot names of older leaderboards (before issue 13's scores)."""
 
 
-def _plots(rows: list[Row], records: list[dict], out: Path) -> list[Path]:
+def _plots(rows: list[Row], records: list[dict], out: Path, profile: str) -> list[Path]:
+    """One profile's plots, ``out/<profile>-<env id>-<plot>.png`` (:func:`_plot_stem`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -1216,7 +1350,7 @@ def _plots(rows: list[Row], records: list[dict], out: Path) -> list[Path]:
     written = []
     metric_of = {m.key: m for m in METRICS}
     for env_id in sorted({r.env_id for r in rows}):
-        slug = env_id.replace("/", "-")
+        stem, title = _plot_stem(profile, env_id), f"{env_id} ({profile})"
         env_rows = [r for r in rows if r.env_id == env_id]
         agent_rows = [r for r in env_rows if r.kind == AGENT]
         agents = sorted({r.agent for r in agent_rows})
@@ -1259,19 +1393,20 @@ def _plots(rows: list[Row], records: list[dict], out: Path) -> list[Path]:
             ax.set_xscale("log")
             ax.set_xlabel("demonstrations (transitions)")
             ax.set_ylabel(label)
-            ax.set_title(f"{env_id}: {label}\n(mean over seeds, 95% CI)", fontsize="medium")
+            ax.set_title(f"{title}: {label}\n(mean over seeds, 95% CI)", fontsize="medium")
             if ax.get_legend_handles_labels()[0]:
                 ax.legend(fontsize="x-small")
             fig.tight_layout()
-            path = out / f"{slug}-{name}.png"
+            path = out / f"{stem}-{name}.png"
             fig.savefig(path, dpi=100)
             plt.close(fig)
             written.append(path)
-        written.append(_behaviour_plot(plt, env_id, records, out / f"{slug}-behaviour.png"))
+        path = out / f"{stem}-behaviour.png"
+        written.append(_behaviour_plot(plt, env_id, records, path, title))
     return written
 
 
-def _behaviour_plot(plt, env_id: str, records: list[dict], path: Path) -> Path:
+def _behaviour_plot(plt, env_id: str, records: list[dict], path: Path, title: str) -> Path:
     """Behaviour distributions at the largest demonstration count, agents against the expert."""
     env_records = [
         r
@@ -1307,7 +1442,7 @@ def _behaviour_plot(plt, env_id: str, records: list[dict], path: Path) -> Path:
         ax.set_xticks(np.arange(len(labels)) + 0.4 - width / 2, labels)
         ax.set_ylabel("share")
         kind = chosen[0]["metrics"]["behaviour"]["kind"].replace("_", " ")
-        ax.set_title(f"{env_id}: {kind}, {top} demonstrations (mean over seeds)")
+        ax.set_title(f"{title}: {kind}, {top} demonstrations (mean over seeds)")
         ax.legend(fontsize="small")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
@@ -1320,7 +1455,8 @@ PLOT_FILE = re.compile(
     + "|".join([name for _, _, name in PLOTS] + ["behaviour", *RETIRED_PLOTS])
     + r")\.png"
 )
-"""The name of a plot :func:`write_leaderboard` writes or once wrote: ``<env id>-<plot>.png``."""
+"""The name of a plot :func:`write_leaderboard` writes, ``<profile>-<env id>-<plot>.png``, or
+once wrote (``<env id>-<plot>.png``, before the board had a section per profile)."""
 
 
 def _remove_stale_plots(folder: Path, written: list[Path]) -> list[Path]:
@@ -1340,28 +1476,39 @@ def _remove_stale_plots(folder: Path, written: list[Path]) -> list[Path]:
 
 
 def write_leaderboard(
-    records: list[dict], out: str | Path, *, plots: bool = True, extra: str = ""
+    records: list[dict],
+    out: str | Path,
+    *,
+    plots: bool = True,
+    prefaces: dict[str, str] | None = None,
 ) -> list[Path]:
     """Write ``README.md``, ``leaderboard.csv`` and ``plots/*.png`` under ``out`` (removing the
-    plots of envs or names it no longer writes); ``extra`` is appended to the README
-    (:func:`basis_bench.harness.paper_board.write_board` adds the paper's claims there)."""
+    plots of profiles, envs or names it no longer writes): one section per profile
+    (:func:`by_profile`), whose rows :func:`aggregate` makes from that profile's records alone.
+    ``prefaces``: Markdown per profile for the top of its section
+    (:func:`basis_bench.harness.paper_board.write_board` puts the paper's claims there)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     records, _ = _unique(records)
-    rows = aggregate(records)
+    sections = [(profile, mine, aggregate(mine)) for profile, mine in by_profile(records)]
     readme = out / "README.md"
-    text = _markdown(rows, records, out / "curves") + extra
+    text = _markdown(sections, out / "curves", prefaces)
     atomic_write_bytes(readme, text.encode("utf-8"))
     text = io.StringIO(newline="")
     writer = csv.DictWriter(text, fieldnames=CSV_FIELDS)
     writer.writeheader()
-    for row in rows:
-        writer.writerow(row.csv_row())
+    for _, _, rows in sections:
+        for row in rows:
+            writer.writerow(row.csv_row())
     table = out / "leaderboard.csv"
     atomic_write_bytes(table, text.getvalue().encode("utf-8"))
     written = [readme, table]
     if plots:
-        images = _plots(rows, records, out / "plots")
+        images = [
+            path
+            for profile, mine, rows in sections
+            for path in _plots(rows, mine, out / "plots", profile)
+        ]
         _remove_stale_plots(out / "plots", images)
         written += images
     return written
