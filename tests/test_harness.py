@@ -378,14 +378,14 @@ def test_leaderboard_command_writes_readme_csv_and_plots(tmp_path, agent_file):
     out = tmp_path / "board"
     assert cli("leaderboard", "--results", str(tmp_path / "r"), "--out", str(out)) == 0
     readme = (out / "README.md").read_text()
-    titles = [line for line in readme.splitlines() if line.startswith(f"### {FRUIT}")]
-    assert titles == [
-        f"### {FRUIT}: re-optimised value difference ↓",
-        f"### {FRUIT}: imitation value difference ↓",
-        f"### {FRUIT}: reward: EPIC distance ↓",
-        f"### {FRUIT}: reward: affine MSE ↓",
-        f"### {FRUIT}: reward: Pearson correlation ↑",
-        f"### {FRUIT}: reward: raw MSE (the paper's; scale-dependent) ↓",
+    titles = [line for line in readme.splitlines() if line.startswith(f"#### {FRUIT}")]
+    assert titles == [  # a sweep without a profile: the custom section
+        f"#### {FRUIT} (custom): re-optimised value difference ↓",
+        f"#### {FRUIT} (custom): imitation value difference ↓",
+        f"#### {FRUIT} (custom): reward: EPIC distance ↓",
+        f"#### {FRUIT} (custom): reward: affine MSE ↓",
+        f"#### {FRUIT} (custom): reward: Pearson correlation ↑",
+        f"#### {FRUIT} (custom): reward: raw MSE (the paper's; scale-dependent) ↓",
     ]
     assert "| *policy: copy-the-prior (train/0)* |" in readme  # train/0 beats train/1 on Fruit
     assert "| *reward: constant* |" in readme and "**seeds**: 2 (0, 1)" in readme
@@ -394,11 +394,11 @@ def test_leaderboard_command_writes_readme_csv_and_plots(tmp_path, agent_file):
     kinds = [line.split(",")[1] for line in lines[1:]]
     assert kinds == ["agent"] * 2 + ["reference policy"] * 4 + ["reference reward"] * 7
     assert {p.name for p in (out / "plots").iterdir()} == {
-        f"{FRUIT}-reoptimised-value-difference.png",
-        f"{FRUIT}-imitation-value-difference.png",
-        f"{FRUIT}-reward-epic.png",
-        f"{FRUIT}-reward-affine-mse.png",
-        f"{FRUIT}-behaviour.png",
+        f"custom-{FRUIT}-reoptimised-value-difference.png",
+        f"custom-{FRUIT}-imitation-value-difference.png",
+        f"custom-{FRUIT}-reward-epic.png",
+        f"custom-{FRUIT}-reward-affine-mse.png",
+        f"custom-{FRUIT}-behaviour.png",
     }
 
 

@@ -262,3 +262,98 @@ def test_the_committed_leaderboard_regenerates_byte_for_byte(tmp_path):
     write_leaderboard(records, tmp_path, plots=False)
     for name in ("README.md", "leaderboard.csv"):
         assert (tmp_path / name).read_bytes() == (COMMITTED.parents[2] / name).read_bytes(), name
+
+
+def paper_copy(record: dict) -> dict:
+    """``record`` as a ``paper`` profile record: the profile and longer budgets (the paper's
+    are another settings hash; the episodes are kept, so the record stays consistent)."""
+    return longer(record) | {"profile": "paper"}
+
+
+def section(readme: str, heading: str) -> str:
+    """The text of the README's ``## <heading>`` section (up to the next ``## ``)."""
+    start = readme.index(f"\n## {heading}\n")
+    end = readme.find("\n## ", start + 1)
+    return readme[start : None if end < 0 else end]
+
+
+def test_each_profile_has_its_section_paper_first_never_pooled(tmp_path):
+    from basis_bench.harness.paper_board import write_board
+
+    for agent in ("basis", "bc"):
+        for seed in (0, 1, 2):
+            write(tmp_path / "r" / "quick", committed(agent, seed=seed))
+        for seed in (0, 1):
+            write(tmp_path / "r" / "paper", paper_copy(committed(agent, seed=seed)))
+    records, problems = load_results(tmp_path / "r")
+    assert problems == [] and len(records) == 10
+    # Two profiles are two sections, not two settings of one agent: no warning.
+    assert grouping_warnings(records) == []
+    out = tmp_path / "out"
+    stale = [f"{FRUIT}-behaviour.png", f"custom-{FRUIT}-reward-epic.png"]  # before profiles; gone
+    (out / "plots").mkdir(parents=True)
+    for name in [*stale, "my-figure.png"]:
+        (out / "plots" / name).write_bytes(b"")
+    write_board(records, out)
+    readme = (out / "README.md").read_text()
+    headings = [line for line in readme.splitlines() if line.startswith("## ")]
+    assert headings == ["## paper profile", "## quick profile"]
+    assert "[paper](#paper-profile)" in readme and "[quick](#quick-profile)" in readme
+    paper, quick = section(readme, "paper profile"), section(readme, "quick profile")
+    # The claims come first in the paper section, and only there.
+    assert paper.index("### The paper's claims") < paper.index(f"### {FRUIT} (paper)")
+    assert "paper's claims" not in quick and "figures/paper-value-difference.png" in paper
+    # Each section's rows, conditions and seeds note are of its own records.
+    assert "**Profile**: paper; **seeds**: 2 (0, 1)" in paper
+    assert "**Profile**: quick; **seeds**: 3 (0, 1, 2)" in quick
+    assert f"| {FRUIT} (quick)" not in paper and "(paper)" not in quick
+    for text in (paper, quick):
+        assert "| bc |" in text and "| bc [" not in text and "(n=" not in text
+    assert f"`{settings_hash(paper_copy(committed()))[:8]}`" in paper
+    assert f"`{settings_hash(committed())[:8]}`" in quick
+    # Every plot the README links exists, and each profile has its own files.
+    links = [line.split("](", 1)[1][:-1] for line in readme.splitlines() if "](plots/" in line]
+    assert len(links) == len(set(links)) == 10 and all((out / link).is_file() for link in links)
+    names = {p.name for p in (out / "plots").iterdir()}
+    assert {f"paper-{FRUIT}-behaviour.png", f"quick-{FRUIT}-behaviour.png"} <= names
+    assert "my-figure.png" in names and not names & set(stale)
+    assert all(PLOT_FILE.fullmatch(n) for n in names - {"my-figure.png"})
+    # The CSV: one line per profile and row, the paper's first, each with its profile.
+    with (out / "leaderboard.csv").open() as file:
+        lines = list(csv.DictReader(file))
+    bc = [line for line in lines if line["agent"] == "bc" and line["kind"] == "agent"]
+    assert [(line["profile"], line["seeds"]) for line in bc] == [("paper", "2"), ("quick", "3")]
+    constant = [line for line in lines if line["agent"] == "constant"]
+    assert [(line["profile"], line["seeds"]) for line in constant] == [
+        ("paper", "2"),
+        ("quick", "3"),
+    ]
+    assert {line["profile"] for line in lines} == {"paper", "quick"}
+    # The console prints a table per profile too.
+    code, text = board(tmp_path / "r", tmp_path)
+    assert code == 0 and "warning:" not in text
+    assert text.index("(paper profile)") < text.index("(quick profile)")
+
+
+def test_a_record_under_two_profiles_is_in_both_and_other_profiles_sort_after(tmp_path):
+    """A record's copy under another profile is no copy (each profile is its own board);
+    profiles but paper and quick follow by name, records without one (custom) last."""
+    for profile in ("quick", "paper", "fruit-5seed", None):
+        write(tmp_path / "r" / str(profile), committed() | {"profile": profile})
+    records, problems = load_results(tmp_path / "r")
+    assert problems == [] and len(records) == 4
+    write_leaderboard(records, tmp_path / "out", plots=False)
+    readme = (tmp_path / "out" / "README.md").read_text()
+    headings = [line for line in readme.splitlines() if line.startswith("## ")]
+    order = ["paper", "quick", "fruit-5seed", "custom"]
+    assert headings == [f"## {name} profile" for name in order]
+    for name in order:
+        assert f"**Profile**: {name}; **seeds**: 1 (0)" in section(readme, f"{name} profile")
+    with (tmp_path / "out" / "leaderboard.csv").open() as file:
+        bc = [line for line in csv.DictReader(file) if line["agent"] == "bc"]
+    assert [(line["profile"], line["seeds"]) for line in bc] == [
+        ("paper", "1"),
+        ("quick", "1"),
+        ("fruit-5seed", "1"),
+        ("", "1"),
+    ]
