@@ -15,9 +15,10 @@ the date: ``<results>/costs.json`` where a calibration wrote one, else the commi
   largest count, and mt-irl's ``pretrain_demo_transitions`` of every pre-training task;
 * references: the expert, random, pre-training experts' and learner's episodes of
   :func:`~basis_bench.harness.data.ensure_reference`;
-* pre-training: env steps x seconds per step, for the first cell of a group without a cached
-  state (linear in the steps: where updates start late, as BASIS's do, a calibration at fewer
-  steps than the budget undercounts the updates);
+* pre-training: a fixed part plus env steps x seconds per step, for the first cell of a group
+  without a cached state; the calibration pre-trains twice, at ``CALIBRATION``'s steps and at
+  twice that, and takes the slope between the two (updates start late, as BASIS's do, so the
+  mean cost per step of one short pre-training undercounts a long one's updates);
 * IRL: gradient steps x seconds per step at the cell's demonstration count (interpolated
   between the calibrated counts, flat beyond them);
 * re-optimisation and evaluation: episodes x seconds per episode (evaluation holds the reward
@@ -127,20 +128,24 @@ def _env_units(env_id: str, task: str) -> dict:
     }
 
 
-def _calibration_spec(spec: SweepSpec, env_id: str) -> SweepSpec:
+def _calibration_spec(
+    spec: SweepSpec, env_id: str, pretrain_steps: int | None = None, agents=None, demos=None
+) -> SweepSpec:
+    """The tiny sweep of ``env_id`` (``CALIBRATION``'s budgets unless given)."""
     budget = spec.budgets_for(env_id)
+    pretrain_steps = pretrain_steps or CALIBRATION["pretrain_env_steps"]
+    agents = spec.agents if agents is None else tuple(agents)
     configs = {agent: dict(config) for agent, config in spec.agent_configs.items()}
     configs.setdefault("mt-irl", {})["pretrain_demo_transitions"] = CALIBRATION["demos"][0]
     return dataclasses.replace(
         spec,
+        agents=agents,
         envs=(env_id,),
-        demos=CALIBRATION["demos"],
+        demos=CALIBRATION["demos"] if demos is None else tuple(demos),
         seeds=(0,),
         budgets={
             env_id: Budgets(
-                pretrain_env_steps=min(
-                    budget.pretrain_env_steps, CALIBRATION["pretrain_env_steps"]
-                ),
+                pretrain_env_steps=min(budget.pretrain_env_steps, pretrain_steps),
                 irl_env_steps=min(budget.irl_env_steps, 1_000),
                 irl_gradient_steps=CALIBRATION["irl_gradient_steps"],
             )
@@ -152,22 +157,35 @@ def _calibration_spec(spec: SweepSpec, env_id: str) -> SweepSpec:
         prior_tasks=("train/0",),
         epic_transitions=128,
         reference_reoptimise=("constant",),
-        agent_configs={a: c for a, c in configs.items() if a in spec.agents},
+        agent_configs={a: c for a, c in configs.items() if a in agents},
         profile="calibration",
     )
 
 
-def _agent_units(record: dict, small: dict, env: dict, steps: int) -> dict:
-    """Unit costs of one agent from its two calibration records (``record``: the larger count,
-    pre-trained state cached; ``small``: the first, which pre-trained)."""
-    pretrain_s = _cpu(small["timing"], "pretrain")
-    demos = small.get("pretrain", {}).get("demonstrations_used") or []
-    # mt-irl collected its pre-training demonstrations inside pre-training: counted apart.
+def _pretrain_cpu_s(record: dict, env: dict) -> float:
+    """A record's pre-training CPU seconds, less mt-irl's collection of its pre-training
+    demonstrations (the plan counts those as demonstrations)."""
+    demos = record.get("pretrain", {}).get("demonstrations_used") or []
     collected = sum(d.get("transitions", 0) for d in demos if isinstance(d, dict))
-    pretrain_s -= collected / env["expert_episode_steps"] * env["expert_episode_s"]
+    seconds = _cpu(record["timing"], "pretrain")
+    return max(seconds - collected / env["expert_episode_steps"] * env["expert_episode_s"], 0.0)
+
+
+def _agent_units(record: dict, small: dict, env: dict, steps: int, longer=None) -> dict:
+    """Unit costs of one agent from its two calibration records (``record``: the larger count,
+    pre-trained state cached; ``small``: the first, which pre-trained). ``longer``: ``(steps,
+    record)`` of a second pre-training, ``steps`` longer: pre-training costs ``pretrain_fixed_s
+    + env steps x pretrain_step_s``, the slope between the two (updates start late, so the cost
+    per step of a short pre-training is below that of a long one); without it, the mean."""
+    pretrain_s = _pretrain_cpu_s(small, env)
+    step_s, fixed_s = (pretrain_s / steps if steps else 0.0), 0.0
+    if longer is not None and longer[0] > steps:
+        step_s = max(_pretrain_cpu_s(longer[1], env) - pretrain_s, 0.0) / (longer[0] - steps)
+        fixed_s = max(pretrain_s - step_s * steps, 0.0)
     gradient_steps = small["budgets"]["irl_gradient_steps"]
     units = {
-        "pretrain_step_s": max(pretrain_s, 0.0) / steps if steps else 0.0,
+        "pretrain_step_s": step_s,
+        "pretrain_fixed_s": fixed_s,
         "irl_step_s": {},
         "eval_episode_s": 0.0,
         "reoptimise_episode_s": 0.0,
@@ -207,15 +225,33 @@ def calibrate(spec: SweepSpec, root: Path, console: Console) -> Path:
             run_sweep(tiny, Path(tmp) / "sweep", root=tmp, console=quiet, progress=False)
             agents = costs["agents"].setdefault(env_id, {})
             steps = tiny.budgets_for(env_id).pretrain_env_steps
-            for agent in tiny.agents:
-                small, large = (
+            records = {
+                agent: [
                     read_record(
                         record_path(Path(tmp) / "sweep", Cell(agent, env_id, spec.task, n, 0))
                     )
                     for n in tiny.demos
+                ]
+                for agent in tiny.agents
+            }
+            pretrained = [
+                a for a, (small, _) in records.items() if _cpu(small["timing"], "pretrain") > 0
+            ]
+            longer_steps = min(2 * steps, spec.budgets_for(env_id).pretrain_env_steps)
+            longer = {}
+            if pretrained and longer_steps > steps:
+                again = _calibration_spec(
+                    spec, env_id, longer_steps, agents=pretrained, demos=tiny.demos[:1]
                 )
+                run_sweep(again, Path(tmp) / "longer", root=tmp, console=quiet, progress=False)
+                for agent in pretrained:
+                    cell = Cell(agent, env_id, spec.task, tiny.demos[0], 0)
+                    record = read_record(record_path(Path(tmp) / "longer", cell))
+                    if record["status"] == "ok":
+                        longer[agent] = (longer_steps, record)
+            for agent, (small, large) in records.items():
                 if small["status"] == "ok" and large["status"] == "ok":
-                    agents[agent] = _agent_units(large, small, env, steps)
+                    agents[agent] = _agent_units(large, small, env, steps, longer.get(agent))
                 else:
                     console.print(f"[yellow]note:[/yellow] {agent} failed its calibration cell")
     costs.update(
@@ -391,7 +427,9 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=Non
             phases = dict.fromkeys(PHASES[2:], 0.0)
             if units is not None:
                 if index == 0 and not cached:
-                    phases["pretraining"] = budget.pretrain_env_steps * units["pretrain_step_s"]
+                    phases["pretraining"] = units.get("pretrain_fixed_s", 0.0) + (
+                        budget.pretrain_env_steps * units["pretrain_step_s"]
+                    )
                 steps = budget.irl_gradient_steps or 1_000
                 phases["irl"] = steps * _irl_step_s(units["irl_step_s"], cell.n_demos)
                 phases["reoptimisation"] = spec.eval_episodes * units["reoptimise_episode_s"]
