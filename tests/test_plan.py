@@ -247,3 +247,25 @@ def test_the_pretraining_cost_is_a_fixed_part_plus_the_slope_between_two_lengths
     assert (
         alone["pretrain_step_s"] == pytest.approx(10.0 / 8_000) and alone["pretrain_fixed_s"] == 0
     )
+
+
+def test_the_plan_projects_the_rest_of_a_sweep_from_its_own_records(toy_costs, tmp_path):
+    """After a sitting, the cells left are projected from the records it wrote (the median CPU
+    seconds per phase at each count), not from the unit costs."""
+    from rich.console import Console
+
+    from basis_bench.harness.sweep import run_sweep
+
+    _, root = toy_costs
+    spec = SweepSpec(("bc",), (toy_env.TOY_ID,), (5, 20), (0,), epic=False)
+    sweep = tmp_path / "sweep"
+    run_sweep(spec, sweep, root=root, console=Console(quiet=True), progress=False)
+    longer = SweepSpec(("bc",), (toy_env.TOY_ID,), (5, 20), (0, 1), epic=False)
+    (sweep / "manifest.json").unlink()  # the same cells under a spec with one more seed
+    planned = plan(longer, Paths(sweep, root), load_costs(root))
+    assert planned.measured == [(toy_env.TOY_ID, "bc")]
+    assert sorted(planned.cells) == sorted(c.cell_id for c in longer.cells() if c.seed == 1)
+    for n in (5, 20):
+        record = read_record(next(sweep.rglob(f"cells/*/bc--*n{n}--s0.json")))
+        cell = next(c for c in longer.cells() if c.seed == 1 and c.n_demos == n)
+        assert planned.cells[cell.cell_id]["irl"] == pytest.approx(record["timing"]["fit_cpu_s"])

@@ -9,7 +9,10 @@ re-optimisation episode, and the rest of a cell. They are stored as JSON with th
 the date: ``<results>/costs.json`` where a calibration wrote one, else the committed
 ``basis_bench/harness/costs.json``.
 
-**The plan** (:func:`plan`) multiplies them out for the cells without a valid record:
+**The plan** (:func:`plan`) multiplies them out for the cells without a valid record; where
+the sweep already has ``ok`` records of an agent on an env (an earlier sitting), their measured
+CPU seconds per phase (:func:`measured_phases`, the median over seeds at each count) replace
+that agent's unit costs:
 
 * demonstrations: each (env, task, seed) dataset to collect, whole expert episodes up to the
   largest count, and mt-irl's ``pretrain_demo_transitions`` of every pre-training task;
@@ -220,6 +223,7 @@ def calibrate(spec: SweepSpec, root: Path, console: Console) -> Path:
     for env_id in spec.envs:
         with console.status(f"calibrating {env_id}: expert, random and learner episodes"):
             env = costs["envs"][env_id] = _env_units(env_id, spec.task)
+            env["measured"] = datetime.now(UTC).isoformat(timespec="seconds")  # this env's date
         tiny = _calibration_spec(spec, env_id)
         with tempfile.TemporaryDirectory() as tmp, console.status(f"calibrating {env_id} cells"):
             run_sweep(tiny, Path(tmp) / "sweep", root=tmp, console=quiet, progress=False)
@@ -289,6 +293,8 @@ class Plan:
     """The share of a core each worker gets at the load when planned (see :func:`cpu_share`)."""
     missing: list = dataclasses.field(default_factory=list)
     """(env, agent) pairs without unit costs: counted as 0 s."""
+    measured: list = dataclasses.field(default_factory=list)
+    """(env, agent) pairs projected from the sweep's own records instead of the unit costs."""
 
     @property
     def loaded_wall_s(self) -> float:
@@ -412,9 +418,13 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=Non
     for cell in to_do:
         groups[cell.group].append(cell)
     mt_irl_seeds: dict[tuple, int] = {}
+    measured = measured_phases(spec, paths)
+    result.measured = sorted({(e, a) for a, e, _ in measured})
     for (agent, env_id, _task, seed), cells in groups.items():
         row = result.agents[(env_id, agent)]
         units = costs.get("agents", {}).get(env_id, {}).get(agent)
+        if (env_id, agent) in result.measured:
+            units = {}  # this sweep's own records of the agent replace the unit costs
         cached = _pretrain_cached(spec, paths, agent, env_id, seed)
         row["to_do"] += len(cells)
         row["pretrain_cached"] += int(cached)
@@ -425,7 +435,18 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=Non
         budget = spec.budgets_for(env_id)
         for index, cell in enumerate(sorted(cells, key=lambda c: c.n_demos)):
             phases = dict.fromkeys(PHASES[2:], 0.0)
-            if units is not None:
+            if (env_id, agent) in result.measured:
+                mine = measured.get((agent, env_id, cell.n_demos)) or _nearest(
+                    measured, agent, env_id, cell.n_demos
+                )
+                phases.update({k: v for k, v in mine.items() if k != "pretraining"})
+                if index == 0 and not cached:
+                    phases["pretraining"] = max(
+                        m["pretraining"]
+                        for (a, e, _), m in measured.items()
+                        if (a, e) == (agent, env_id)
+                    )
+            elif units is not None:
                 if index == 0 and not cached:
                     phases["pretraining"] = units.get("pretrain_fixed_s", 0.0) + (
                         budget.pretrain_env_steps * units["pretrain_step_s"]
@@ -481,6 +502,42 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=Non
         ]
         result.wall_s += sum(prepare_s.get(k, 0.0) for k in keys) + _makespan(group_s, workers)
     return result
+
+
+def measured_phases(spec: SweepSpec, paths: Paths) -> dict[tuple, dict[str, float]]:
+    """``(agent, env, count) -> CPU seconds per phase``, the median over the sweep's ``ok``
+    records of that cell's seeds (pre-training: the records that pre-trained, else 0)."""
+    per_cell: dict[tuple, list[dict]] = defaultdict(list)
+    for cell in spec.cells():
+        try:
+            record = read_record(record_path(paths.sweep_dir, cell))
+        except (RecordError, OSError):
+            continue
+        if record.get("status") != "ok":
+            continue
+        t = record.get("timing", {})
+        pretrain, fit, reoptimise = (_cpu(t, p) for p in ("pretrain", "fit", "reoptimise"))
+        per_cell[(cell.agent, cell.env_id, cell.n_demos)].append(
+            {
+                "pretraining": pretrain,
+                "irl": fit,
+                "reoptimisation": reoptimise,
+                "evaluation": max(_cpu(t, "") - pretrain - fit - reoptimise, 0.0),
+            }
+        )
+    out = {}
+    for key, phases in per_cell.items():
+        trained = [p["pretraining"] for p in phases if p["pretraining"] > 0]
+        out[key] = {k: float(np.median([p[k] for p in phases])) for k in PHASES[2:]}
+        out[key]["pretraining"] = float(np.median(trained)) if trained else 0.0
+    return out
+
+
+def _nearest(measured: dict, agent: str, env_id: str, n: int) -> dict[str, float]:
+    """The measured phases of ``agent`` on ``env_id`` at the count nearest ``n`` (log scale)."""
+    counts = [k[2] for k in measured if k[:2] == (agent, env_id)]
+    best = min(counts, key=lambda c: abs(math.log(c) - math.log(n)))
+    return measured[(agent, env_id, best)]
 
 
 def _makespan(seconds: list[float], workers: int) -> float:
@@ -548,6 +605,11 @@ def print_plan(result: Plan, spec: SweepSpec, costs: dict, console: Console) -> 
         f"unit costs: CPU seconds measured {costs.get('measured', '?')} on "
         f"{machine.get('cpu_count', '?')} cores ({machine.get('processor', '?')})"
     )
+    if result.measured:
+        names = ", ".join(f"{agent} on {env}" for env, agent in result.measured)
+        console.print(
+            f"projected from this sweep's own records (median CPU seconds per phase): {names}"
+        )
     if result.missing:
         names = ", ".join(f"{agent} on {env}" for env, agent in sorted(set(result.missing)))
         console.print(
