@@ -218,3 +218,20 @@ def test_fruit_cached_plans_match_replanning_every_step():
                 q_ref, tolerance_ref = fresh.plan(obs)
                 np.testing.assert_array_equal(q, q_ref)
                 assert tolerance == tolerance_ref
+
+
+def test_the_committed_quick_records_are_not_stale_under_todays_code():
+    """A change that leaves results alone (a cache, a faster search) must not change a
+    record's settings: else every committed record would be redone and a fresh run's settings
+    hash would differ from the committed leaderboard's."""
+    import json
+    from pathlib import Path
+
+    from basis_bench.harness.records import read_record
+    from basis_bench.harness.spec import Cell, SweepSpec
+
+    sweep = Path(__file__).parents[1] / "leaderboard" / "results" / "quick"
+    spec = SweepSpec.from_dict(json.loads((sweep / "manifest.json").read_text())["spec"])
+    for path in sorted(sweep.rglob("cells/*/*.json"))[::12]:  # every agent
+        record = read_record(path)
+        assert record["settings"] == spec.cell_settings(Cell.from_dict(record["cell"])), path

@@ -446,6 +446,13 @@ def score_reward(reward_fn, coverage: Coverage, settings: dict, seed: int) -> di
     }
 
 
+LEARNER_SWITCHES = ("env_id", "true_reward", "cache_plans", "reference")
+"""Learner attributes left out of its description: the env and reward it is given, and
+switches between implementations whose plans are the same bit for bit (tests/test_reoptimise.py:
+the Fruit learner's layout cache, the driving learner's search tree), which must not make
+records stale."""
+
+
 def learner_description(env_id: str) -> dict:
     """The re-optimising learner of ``env_id`` (:func:`~basis_bench.reoptimise.reoptimised_policy`):
     its class and its numeric settings, recorded so that a changed learner makes references and
@@ -457,7 +464,7 @@ def learner_description(env_id: str) -> dict:
     settings = {
         key: value
         for key, value in sorted(vars(learner).items())
-        if isinstance(value, bool | int | float | str) and key not in ("env_id", "true_reward")
+        if isinstance(value, bool | int | float | str) and key not in LEARNER_SWITCHES
     }
     return {"class": f"{cls.__module__}:{cls.__qualname__}", **settings}
 
