@@ -207,3 +207,23 @@ def test_steps_used_past_the_cap_or_a_best_step_after_the_last_are_inconsistent(
     assert any("after the last step taken" in p for p in consistency_problems(record))
     used["irl_gradient_steps"] = used["irl_best_step"] = 10_000
     assert any("over its budget of 200" in p for p in consistency_problems(record))
+
+
+def test_recompute_without_the_datasets_collects_the_seeds_largest_count(tmp_path):
+    """A fresh clone has records but no datasets: the rerun of a small count must collect the
+    seed's dataset up to its largest count, as the sweep did, or its sha256 differs."""
+    register_env(toy_env.CARD)
+    results = tmp_path / "results"
+    code, text = cli(
+        *("run", "--profile", "smoke", "--envs", toy_env.TOY_ID, "--agents", "bc"),
+        *("--demos", "10,60", "--results", results, "--name", "toy", "--quiet"),
+        "--no-leaderboard",
+    )
+    assert code == 0, text
+    copy = copy_sweep(results / "toy", tmp_path / "clone" / "toy")  # no datasets beside it
+    (small,) = copy.glob("cells/*/bc--*n10--*.json")
+    for seed in range(10):  # until the draw is the small count's cell
+        code, text = cli("validate", copy, "--recompute", "1", "--recompute-seed", seed, "--quiet")
+        if small.stem in text.split("chosen with")[1].splitlines()[0]:
+            break
+    assert code == 0 and "matches its record" in text, text
