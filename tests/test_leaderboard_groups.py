@@ -29,6 +29,7 @@ from basis_bench.harness.leaderboard import (
     settings_hash,
     write_leaderboard,
 )
+from basis_bench.harness.paper_board import write_board
 from basis_bench.harness.records import settings_sha256
 from basis_bench.harness.spec import Cell
 
@@ -259,7 +260,7 @@ def test_the_committed_leaderboard_regenerates_byte_for_byte(tmp_path):
     records, problems = load_results(COMMITTED.parent.parent)
     assert problems == []
     shutil.copytree(COMMITTED.parents[2] / "curves", tmp_path / "curves")  # the README links them
-    write_leaderboard(records, tmp_path, plots=False)
+    write_board(records, tmp_path, plots=False)  # the command's: with the paper's claims
     for name in ("README.md", "leaderboard.csv"):
         assert (tmp_path / name).read_bytes() == (COMMITTED.parents[2] / name).read_bytes(), name
 

@@ -251,10 +251,14 @@ def prepare(
     ``warn(line)`` is told of a corrupt reference that is rebuilt."""
     from basis_bench.harness.data import ensure_dataset, ensure_reference
 
+    # The largest count of the spec's cells of each (env, task, seed) to prepare, whichever of
+    # them are left: each count takes a prefix of one dataset, whose sha256 every record names.
+    keys = {(cell.env_id, cell.task, cell.seed) for cell in cells}
     largest: dict[tuple, int] = defaultdict(int)
-    for cell in cells:
+    for cell in spec.cells():
         key = (cell.env_id, cell.task, cell.seed)
-        largest[key] = max(largest[key], cell.n_demos)
+        if key in keys:
+            largest[key] = max(largest[key], cell.n_demos)
     status = console.status("") if console is not None else None
     if status is not None:
         status.start()
