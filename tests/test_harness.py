@@ -173,7 +173,7 @@ def test_cli_sweep_runs_the_example_agent_end_to_end(tmp_path, monkeypatch):
     assert metrics["behaviour"]["kind"] == "fruit_colour_shares"
     assert record["budgets"]["irl_gradient_steps"] == 3
     assert (sweep / "leaderboard" / "README.md").is_file()
-    plot = sweep / "leaderboard" / "plots" / f"{FRUIT}-reoptimised-value-difference.png"
+    plot = sweep / "leaderboard" / "plots" / f"custom-{FRUIT}-reoptimised-value-difference.png"
     assert plot.stat().st_size
     assert validate_folder(results) == {sweep: ([], 8)}
     # A rerun finds every cell done and runs none.
