@@ -504,25 +504,33 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=Non
     return result
 
 
-def measured_phases(spec: SweepSpec, paths: Paths) -> dict[tuple, dict[str, float]]:
-    """``(agent, env, count) -> CPU seconds per phase``, the median over the sweep's ``ok``
-    records of that cell's seeds (pre-training: the records that pre-trained, else 0)."""
-    per_cell: dict[tuple, list[dict]] = defaultdict(list)
+def _ok_records(spec: SweepSpec, paths: Paths):
+    """``(cell, record)`` of each of the sweep's cells with a readable ``ok`` record."""
     for cell in spec.cells():
         try:
             record = read_record(record_path(paths.sweep_dir, cell))
         except (RecordError, OSError):
             continue
-        if record.get("status") != "ok":
-            continue
+        if record.get("status") == "ok":
+            yield cell, record
+
+
+def measured_phases(spec: SweepSpec, paths: Paths) -> dict[tuple, dict[str, float]]:
+    """``(agent, env, count) -> CPU seconds per phase``, the median over the sweep's ``ok``
+    records of that cell's seeds (pre-training: the records that pre-trained, else 0)."""
+    per_cell: dict[tuple, list[dict]] = defaultdict(list)
+    for cell, record in _ok_records(spec, paths):
         t = record.get("timing", {})
         pretrain, fit, reoptimise = (_cpu(t, p) for p in ("pretrain", "fit", "reoptimise"))
+        cpu = _cpu(t, "")
+        if t.get("pretrain_cached"):  # loading a cached state is evaluation's, not training
+            pretrain = 0.0
         per_cell[(cell.agent, cell.env_id, cell.n_demos)].append(
             {
                 "pretraining": pretrain,
                 "irl": fit,
                 "reoptimisation": reoptimise,
-                "evaluation": max(_cpu(t, "") - pretrain - fit - reoptimise, 0.0),
+                "evaluation": max(cpu - pretrain - fit - reoptimise, 0.0),
             }
         )
     out = {}
@@ -624,13 +632,7 @@ def project_cells(spec: SweepSpec, paths: Paths, cells: list[Cell]) -> dict[str,
     under the sweep (the longest cell without pre-training, plus the longest pre-training where
     the cell pre-trains), else from the plan; a cell with neither is left out."""
     measured: dict[tuple, list[float]] = defaultdict(lambda: [0.0, 0.0, 0])
-    for cell in spec.cells():
-        try:
-            record = read_record(record_path(paths.sweep_dir, cell))
-        except (RecordError, OSError):
-            continue
-        if record.get("status") != "ok":
-            continue
+    for cell, record in _ok_records(spec, paths):
         timing, m = record.get("timing", {}), measured[(cell.agent, cell.env_id)]
         pretrain = 0.0 if timing.get("pretrain_cached") else timing.get("pretrain_s", 0.0)
         m[0] = max(m[0], timing.get("wall_s", 0.0) - timing.get("pretrain_s", 0.0))
