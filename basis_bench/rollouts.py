@@ -25,13 +25,15 @@ pre-training env       ``10**9 + s * 10**4 + j``          every reset of the pre
 IRL env                ``10**9 + s * 10**4 + 5_000 + j``  every reset of the IRL problem's
                        (``j < 5_000``)                    envs, whatever seed the agent
                                                           passes (:func:`irl_env_seed`)
-pre-training-task      ``(3000 + s) * 10**6 + i``         mt-irl's demonstrations of the
-demonstrations         (``i < 500_000``)                  pre-training tasks: the demo stream
-                                                          of :func:`pretraining_demo_seed`
+pre-training-task      ``3000 * 10**6 + i``               mt-irl's demonstrations of the
+demonstrations         (``i < 500_000``), the same for    pre-training tasks: one set per
+                       every run seed                     env and task, the demo stream of
+                                                          :data:`PRETRAINING_DEMO_SEED`
 =====================  =================================  =================================
 
 So for ``s < 1000``: demo and eval seeds lie in ``[0, 10**9)``, the env streams of agents in
-``[10**9, 1.01 * 10**9)``, the pre-training-task demonstrations in ``[3 * 10**9, 4 * 10**9)``.
+``[10**9, 1.01 * 10**9)``, the pre-training-task demonstrations in
+``[3 * 10**9, 3 * 10**9 + 500_000)``.
 
 **Agents' resets stay in their stream.** An agent picks the seeds of its own envs, and the
 demo and eval seeds are public (:func:`episode_seed`), so the handles
@@ -67,7 +69,7 @@ from basis_bench.tasks import TaskSpec
 __all__ = [
     "EPISODES_PER_STREAM",
     "ENV_STREAM_WIDTH",
-    "PRETRAINING_DEMO_SEED_OFFSET",
+    "PRETRAINING_DEMO_SEED",
     "PRETRAINING_SEED_BASE",
     "POLICY_STREAM",
     "RUN_SEEDS",
@@ -81,7 +83,6 @@ __all__ = [
     "episode_seeds",
     "irl_env_seed",
     "policy_rng",
-    "pretraining_demo_seed",
     "pretraining_env_seed",
     "rollout",
     "run_episodes",
@@ -111,9 +112,11 @@ below :data:`RUN_SEEDS`)."""
 ENV_STREAM_WIDTH = 5_000
 """Env seeds of one agent stream (pre-training or IRL) of one run seed."""
 
-PRETRAINING_DEMO_SEED_OFFSET = 3_000
-"""mt-irl's pre-training-task demonstrations of run ``s`` are the demo stream of collection
-seed ``3000 + s``, whose episode seeds lie above every other stream's (see the seed map)."""
+PRETRAINING_DEMO_SEED = 3_000
+"""The collection seed of mt-irl's pre-training-task demonstrations: their episodes are the demo
+stream of seed 3000, above every run seed's streams (see the seed map). One set of datasets per
+env and pre-training task serves every run seed, as a hosted dataset would: the paper profile's
+driving envs would otherwise collect 100,000 expert transitions per seed for mt-irl alone."""
 
 
 def _is_int(value) -> bool:
@@ -189,12 +192,6 @@ def agent_env_seed(stream: int, seed: int) -> int:
     if not _is_int(seed) or seed < 0:
         raise ValueError(f"a reset seed must be a non-negative integer or None, got {seed!r}")
     return int(stream) + (int(seed) - int(stream)) % ENV_STREAM_WIDTH
-
-
-def pretraining_demo_seed(seed: int) -> int:
-    """The collection seed of run ``seed``'s pre-training-task demonstrations (mt-irl's):
-    ``3000 + seed``; their episodes are that seed's ``"demo"`` stream."""
-    return PRETRAINING_DEMO_SEED_OFFSET + _check_seed(seed)
 
 
 # ---------------------------------------------------------------------- policies

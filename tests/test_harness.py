@@ -549,8 +549,46 @@ def test_load_or_collect_tells_missing_too_small_corrupt_and_foreign_apart(tmp_p
         load()
 
 
+def test_mt_irl_pretraining_demonstrations_are_one_set_that_every_seed_shares(
+    tmp_path, monkeypatch
+):
+    """The sweep's preparation collects mt-irl's pre-training-task datasets once, from
+    collection seed 3000, whatever the seeds; only mt-irl's cell settings and cached states
+    name that set, so a change to it redoes mt-irl's records and no one else's."""
+    import dataclasses
+
+    from basis_bench.agents import get_agent_class, make_pretraining_suite
+    from basis_bench.agents.cache import cache_key
+    from basis_bench.envs import task_space
+    from basis_bench.harness.evaluate import Paths
+    from basis_bench.harness.spec import Cell
+    from basis_bench.harness.sweep import prepare
+
+    spec = dataclasses.replace(
+        tiny_spec(["mt-irl", "bc"], demos=(20,), seeds=(0, 1)),
+        agent_configs={"mt-irl": {"pretrain_demo_transitions": 30}},
+    )
+    calls = _counting_collections(monkeypatch)
+    prepare(spec, Paths(tmp_path / "sweep", tmp_path), spec.cells())
+    train = [t.name for t in task_space(FRUIT).train]
+    shared = [c for c in calls if c["seed"] == 3000]
+    assert len(shared) == len(train) and all(c["transitions"] == 30 for c in shared)
+    assert sorted(c["seed"] for c in calls if c["seed"] != 3000) == [0, 1]  # the test datasets
+    prepare(spec, Paths(tmp_path / "sweep", tmp_path), spec.cells())
+    assert len(calls) == len(train) + 2  # all stored: nothing collected again
+
+    settings = {a: spec.cell_settings(Cell(a, FRUIT, "test", 20, 0)) for a in ("mt-irl", "bc")}
+    assert settings["mt-irl"]["pretraining_demonstrations"] == {"collection_seed": 3000}
+    assert "pretraining_demonstrations" not in settings["bc"]
+    suite = make_pretraining_suite(FRUIT, 100, 0)
+    keys = {a: cache_key(get_agent_class(a)(FRUIT, 0), suite) for a in ("mt-irl", "basis")}
+    assert keys["mt-irl"]["demonstrations"] == {"collection_seed": 3000}
+    assert "demonstrations" not in keys["basis"]
+
+
 def test_expert_demonstration_source_stores_and_reuses_datasets(tmp_path, monkeypatch):
-    """mt-irl's pre-training demonstrations: the demo stream of collection seed 3000 + s."""
+    """mt-irl's pre-training demonstrations: the demo stream of collection seed 3000, which
+    every run seed shares."""
     from basis_bench.experts import random_policy
     from basis_bench.harness.data import expert_demonstration_source
 
@@ -559,10 +597,10 @@ def test_expert_demonstration_source_stores_and_reuses_datasets(tmp_path, monkey
     def expert(task):
         return random_policy(4), {"kind": "random"}
 
-    source = expert_demonstration_source(FRUIT, 2, tmp_path, expert=expert)
+    source = expert_demonstration_source(FRUIT, tmp_path, expert=expert)
     demos = source(1, 300, None)
-    assert len(demos) == 300 and demos.info.seed == 3002
-    assert set(demos.info.episode_seeds) == {3002 * 1_000_000, 3002 * 1_000_000 + 1}
+    assert len(demos) == 300 and demos.info.seed == 3000
+    assert set(demos.info.episode_seeds) == {3000 * 1_000_000, 3000 * 1_000_000 + 1}
     again = source(1, 200, None)
     assert len(again) == 200 and again.info.data_sha256 == demos.info.data_sha256
     assert len(calls) == 1

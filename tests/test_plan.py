@@ -269,3 +269,11 @@ def test_the_plan_projects_the_rest_of_a_sweep_from_its_own_records(toy_costs, t
         record = read_record(next(sweep.rglob(f"cells/*/bc--*n{n}--s0.json")))
         cell = next(c for c in longer.cells() if c.seed == 1 and c.n_demos == n)
         assert planned.cells[cell.cell_id]["irl"] == pytest.approx(record["timing"]["fit_cpu_s"])
+
+
+def test_the_plan_counts_mt_irls_shared_pretraining_datasets_once_per_env(tmp_path):
+    """mt-irl's pre-training-task datasets serve every seed: 3 seeds of Fruit need 3 test
+    datasets and one set of the 3 pre-training tasks', collected with the first seed."""
+    spec = SweepSpec(("mt-irl", "bc"), ("BasisFruit-v1",), (20,), (0, 1, 2), epic=False)
+    planned = plan(spec, Paths(tmp_path / "sweep", tmp_path), load_costs())
+    assert planned.envs["BasisFruit-v1"]["datasets"] == 3 + 3

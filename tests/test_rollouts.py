@@ -9,11 +9,11 @@ import pytest
 from basis_bench.rollouts import (
     ENV_STREAM_WIDTH,
     EPISODES_PER_STREAM,
+    PRETRAINING_DEMO_SEED,
     RUN_SEEDS,
     agent_env_seed,
     episode_seed,
     irl_env_seed,
-    pretraining_demo_seed,
     pretraining_env_seed,
     rollout,
     run_episodes,
@@ -28,7 +28,6 @@ def random_policy(obs, rng):
 
 def _streams(seed: int) -> dict[str, tuple[int, int]]:
     """``{stream: (first, last)}`` reset seeds of run ``seed``, as in the module's seed map."""
-    demo = pretraining_demo_seed(seed)
     return {
         "demo": (
             episode_seed("demo", seed, 0),
@@ -43,20 +42,26 @@ def _streams(seed: int) -> dict[str, tuple[int, int]]:
             pretraining_env_seed(seed) + ENV_STREAM_WIDTH - 1,
         ),
         "irl env": (irl_env_seed(seed), irl_env_seed(seed) + ENV_STREAM_WIDTH - 1),
-        "pretraining-task demos": (
-            episode_seed("demo", demo, 0),
-            episode_seed("demo", demo, EPISODES_PER_STREAM - 1),
-        ),
     }
+
+
+SHARED_PRETRAINING_DEMOS = (
+    episode_seed("demo", PRETRAINING_DEMO_SEED, 0),
+    episode_seed("demo", PRETRAINING_DEMO_SEED, EPISODES_PER_STREAM - 1),
+)
+"""mt-irl's pre-training-task demonstrations: one stream that every run seed shares."""
 
 
 def test_every_stream_of_every_run_seed_is_disjoint():
     intervals = sorted(
-        (first, last, f"{name} of seed {seed}")
-        for seed in range(RUN_SEEDS)
-        for name, (first, last) in _streams(seed).items()
+        [
+            (first, last, f"{name} of seed {seed}")
+            for seed in range(RUN_SEEDS)
+            for name, (first, last) in _streams(seed).items()
+        ]
+        + [(*SHARED_PRETRAINING_DEMOS, "the pre-training-task demonstrations")]
     )
-    assert len(intervals) == 5 * RUN_SEEDS
+    assert len(intervals) == 4 * RUN_SEEDS + 1
     for (_, last, name), (first, _, other) in zip(intervals, intervals[1:]):
         assert last < first, f"{name} overlaps {other}"
     assert intervals[0][0] >= 0 and intervals[-1][1] < 2**32  # valid reset seeds everywhere
@@ -65,8 +70,7 @@ def test_every_stream_of_every_run_seed_is_disjoint():
 def test_the_seed_map_values():
     assert pretraining_env_seed(0) == 1_000_000_000 and pretraining_env_seed(7) == 1_000_070_000
     assert irl_env_seed(7) == pretraining_env_seed(7) + 5_000
-    assert pretraining_demo_seed(2) == 3_002
-    assert episode_seed("demo", pretraining_demo_seed(0), 0) != pretraining_env_seed(0)
+    assert episode_seed("demo", PRETRAINING_DEMO_SEED, 0) == 3_000_000_000
     with pytest.raises(ValueError, match="non-negative integer"):
         pretraining_env_seed(-1)
 

@@ -15,7 +15,8 @@ mismatch); rebuilding`` and pre-trained again (a state of an older tree, without
 as ``no checksum: ...``). The file name is
 ``<agent>-<env>-s<seed>-<key sha256 prefix>.pt``; the key (:func:`cache_key`) holds the agent's
 name and class, env id, agent seed, the suite's task count, budget and seed, and the agent's
-:meth:`~basis_bench.agents.protocol.Agent.pretrain_key` (its pre-training config).
+:meth:`~basis_bench.agents.protocol.Agent.pretrain_key` (its pre-training config) and, for an agent
+that ``uses_pretraining_demonstrations``, their collection seed.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ from basis_bench.io import (
     sha256_file,
     sha256_json,
 )
+from basis_bench.rollouts import PRETRAINING_DEMO_SEED
 
 __all__ = [
     "CACHE_FORMAT",
@@ -77,6 +79,11 @@ def cache_key(agent: Agent, suite: PretrainingSuite) -> dict:
         "seed": agent.seed,
         "suite": {"num_tasks": suite.num_tasks, "env_steps": suite.env_steps, "seed": suite.seed},
         "config": json.loads(json.dumps(agent.pretrain_key(), sort_keys=True, default=str)),
+        **(
+            {"demonstrations": {"collection_seed": PRETRAINING_DEMO_SEED}}
+            if getattr(agent, "uses_pretraining_demonstrations", False)
+            else {}
+        ),
     }
 
 

@@ -277,6 +277,11 @@ class Agent:
     name: ClassVar[str] = "agent"
     has_reward: ClassVar[bool] = False
     config_class: ClassVar[type | None] = None
+    uses_pretraining_demonstrations: ClassVar[bool] = False
+    """True for an agent that asks its suite for expert demonstrations of the pre-training tasks
+    (``suite.expert_demonstrations``), as many transitions per task as its config's
+    ``pretrain_demo_transitions``: the harness collects them before the cells run, and its
+    records and cached states name that demonstration set."""
 
     def __init__(self, env_id: str, seed: int, config=None):
         env_card(env_id)  # an unknown env raises

@@ -15,12 +15,14 @@ CPU seconds per phase (:func:`measured_phases`, the median over seeds at each co
 that agent's unit costs:
 
 * demonstrations: each (env, task, seed) dataset to collect, whole expert episodes up to the
-  largest count, and mt-irl's ``pretrain_demo_transitions`` of every pre-training task;
+  largest count, and once per env (with its first seed) mt-irl's ``pretrain_demo_transitions``
+  of every pre-training task, which all seeds share;
 * references: the expert, random, pre-training experts' and learner's episodes of
   :func:`~basis_bench.harness.data.ensure_reference`;
 * pre-training: a fixed part plus env steps x seconds per step, for the first cell of a group
-  without a cached state; the calibration pre-trains twice, at ``CALIBRATION``'s steps and at
-  twice that, and takes the slope between the two (updates start late, as BASIS's do, so the
+  without a cached state; the calibration pre-trains twice, at ``CALIBRATION``'s two lengths
+  (8,000 and 64,000 env steps), and takes the slope between the two (updates start late, as
+  BASIS's do, and cost more per update over the first tens of thousands of steps, so the
   mean cost per step of one short pre-training undercounts a long one's updates);
 * IRL: gradient steps x seconds per step at the cell's demonstration count (interpolated
   between the calibrated counts, flat beyond them);
@@ -81,7 +83,12 @@ DEFAULT_COSTS = Path(__file__).with_name(COSTS_FILE)
 
 PHASES = ("demonstrations", "references", "pretraining", "irl", "reoptimisation", "evaluation")
 
-CALIBRATION = {"pretrain_env_steps": 8_000, "irl_gradient_steps": 50, "demos": (32, 256)}
+CALIBRATION = {
+    "pretrain_env_steps": 8_000,
+    "longer_pretrain_env_steps": 64_000,
+    "irl_gradient_steps": 50,
+    "demos": (32, 256),
+}
 """The calibration's tiny sweep: pre-training steps (at most the budget's), IRL steps and the
 two demonstration counts whose IRL step costs are interpolated."""
 
@@ -241,7 +248,10 @@ def calibrate(spec: SweepSpec, root: Path, console: Console) -> Path:
             pretrained = [
                 a for a, (small, _) in records.items() if _cpu(small["timing"], "pretrain") > 0
             ]
-            longer_steps = min(2 * steps, spec.budgets_for(env_id).pretrain_env_steps)
+            longer_steps = min(
+                CALIBRATION["longer_pretrain_env_steps"],
+                spec.budgets_for(env_id).pretrain_env_steps,
+            )
             longer = {}
             if pretrained and longer_steps > steps:
                 again = _calibration_spec(
@@ -372,21 +382,12 @@ def _pretrain_cached(spec: SweepSpec, paths: Paths, agent: str, env_id: str, see
         return False
 
 
-def _mt_irl_transitions(spec: SweepSpec, agent: str) -> int:
-    if agent != "mt-irl":
-        return 0
-    from basis_bench.agents.baselines.mt_irl import MTIRLConfig
-
-    config = spec.agent_configs.get(agent, {})
-    return int(config.get("pretrain_demo_transitions", MTIRLConfig.pretrain_demo_transitions))
-
-
 def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=None) -> Plan:
     """The plan of the cells of ``spec`` without a valid record under ``paths.sweep_dir`` (or
     of ``to_do``, cells)."""
     from basis_bench.demos import default_dataset_id
     from basis_bench.harness.data import demo_dataset_id, expert_description
-    from basis_bench.rollouts import pretraining_demo_seed
+    from basis_bench.rollouts import PRETRAINING_DEMO_SEED
 
     if to_do is None:
         from basis_bench.harness.sweep import plan_sweep
@@ -417,7 +418,7 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=Non
     groups: dict[tuple, list[Cell]] = defaultdict(list)
     for cell in to_do:
         groups[cell.group].append(cell)
-    mt_irl_seeds: dict[tuple, int] = {}
+    shared_demos: dict[str, int] = {}  # mt-irl's pre-training-task datasets, one set per env
     measured = measured_phases(spec, paths)
     result.measured = sorted({(e, a) for a, e, _ in measured})
     for (agent, env_id, _task, seed), cells in groups.items():
@@ -428,8 +429,8 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=Non
         cached = _pretrain_cached(spec, paths, agent, env_id, seed)
         row["to_do"] += len(cells)
         row["pretrain_cached"] += int(cached)
-        if not cached and _mt_irl_transitions(spec, agent):
-            mt_irl_seeds[(env_id, seed)] = _mt_irl_transitions(spec, agent)
+        wanted = spec.pretraining_demo_transitions(agent, env_id)
+        shared_demos[env_id] = max(shared_demos.get(env_id, 0), wanted)
         if units is None:
             result.missing.append((env_id, agent))
         budget = spec.budgets_for(env_id)
@@ -463,13 +464,13 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=Non
         row, env = result.envs[env_id], costs.get("envs", {}).get(env_id)
         before = row["demonstrations"] + row["references"]
         wanted = [(demo_dataset_id(env_id, spec.task, seed), n)]
-        if (env_id, seed) in mt_irl_seeds:  # mt-irl's demonstrations of every pre-training task
-            collection = pretraining_demo_seed(seed)
+        transitions = shared_demos.pop(env_id, 0)
+        if transitions:  # mt-irl's, prepared with the env's first batch for every seed
             description = expert_description(env_id)
             wanted += [
                 (
-                    default_dataset_id(env_id, t, description, collection),
-                    mt_irl_seeds[(env_id, seed)],
+                    default_dataset_id(env_id, t, description, PRETRAINING_DEMO_SEED),
+                    transitions,
                 )
                 for t in _train_names(env_id)
             ]

@@ -166,7 +166,7 @@ def irl_curve(
 
     datasets = root / "datasets"
     agent = get_agent_class(agent_name)(env_id, seed)
-    source = expert_demonstration_source(env_id, seed, datasets)
+    source = expert_demonstration_source(env_id, datasets)
     suite = make_pretraining_suite(env_id, pretrain_steps, seed, demonstration_source=source)
     pretrain_or_load(agent, suite, root / "cache")
     dataset = ensure_dataset(env_id, task, seed, n_demos, datasets)

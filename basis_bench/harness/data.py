@@ -6,7 +6,9 @@
   request reads the first ``n`` transitions (each episode depends on its seed only, so the first
   ``n`` are the same whatever the dataset's size). mt-irl's pre-training-task demonstrations
   (:func:`expert_demonstration_source`) come the same way from the demo stream of
-  :func:`~basis_bench.rollouts.pretraining_demo_seed`. Both go through :func:`load_or_collect`.
+  :data:`~basis_bench.rollouts.PRETRAINING_DEMO_SEED`, one set per env and task that every run
+  seed shares (:func:`ensure_pretraining_datasets` collects it before any cell asks).
+  Both go through :func:`load_or_collect`.
 * **Reference** (format :data:`REFERENCE_FORMAT`), once per (env, task, seed), in the sweep
   folder's ``references/<env>--<task>--s<seed>{.json,.npz,--coverage.npz}`` (read with
   ``allow_pickle=False``), with ``<...>.sha256`` beside them (``sha256sum`` format, written
@@ -77,7 +79,7 @@ from basis_bench.io import (
     sha256_file,
 )
 from basis_bench.metrics.coverage import Coverage, coverage_from_episodes
-from basis_bench.rollouts import Episode, Policy, episode_seeds, pretraining_demo_seed, run_episodes
+from basis_bench.rollouts import PRETRAINING_DEMO_SEED, Episode, Policy, episode_seeds, run_episodes
 
 if TYPE_CHECKING:
     from basis_bench.agents.protocol import DemonstrationSource
@@ -96,6 +98,7 @@ __all__ = [
     "score_reward",
     "demo_dataset_id",
     "ensure_dataset",
+    "ensure_pretraining_datasets",
     "ensure_reference",
     "expert_demonstration_source",
     "expert_description",
@@ -231,9 +234,28 @@ def ensure_dataset(env_id: str, task: str, seed: int, transitions: int, root: Pa
     return load_or_collect(env_id, task, seed, root, transitions=transitions)[0]
 
 
+def ensure_pretraining_datasets(
+    env_id: str, transitions: int, root: Path, progress: bool = False
+) -> list[str]:
+    """The ids of mt-irl's pre-training-task datasets of ``env_id`` under ``root`` (one per
+    pre-training task, from :data:`~basis_bench.rollouts.PRETRAINING_DEMO_SEED`), each holding
+    at least ``transitions``: collected once, before any cell asks, so that two workers never
+    collect the same set."""
+    return [
+        load_or_collect(
+            env_id,
+            task.name,
+            PRETRAINING_DEMO_SEED,
+            root,
+            transitions=transitions,
+            progress=progress,
+        )[0]
+        for task in task_space(env_id).train
+    ]
+
+
 def expert_demonstration_source(
     env_id: str,
-    seed: int,
     root: str | os.PathLike,
     *,
     expert: Callable[[str], tuple[Policy, dict]] | None = None,
@@ -242,15 +264,14 @@ def expert_demonstration_source(
     """mt-irl's pre-training demonstrations: a
     :data:`~basis_bench.agents.protocol.DemonstrationSource` whose task ``k`` is ``train/k``'s
     expert from the demo stream of collection seed
-    :func:`~basis_bench.rollouts.pretraining_demo_seed` ``(seed)``, stored once per task under
-    ``root`` and loaded from there afterwards.
+    :data:`~basis_bench.rollouts.PRETRAINING_DEMO_SEED` (the same for every run seed), stored
+    once per task under ``root`` and loaded from there afterwards.
 
     Arguments:
         expert: ``expert(task_name) -> (policy, description)``, the demonstrator of a task and
             its JSON-ready description with a ``kind`` (default: the env's expert; tests pass a
             random policy for the driving envs, whose experts may not be trained).
     """
-    collection_seed = pretraining_demo_seed(seed)
 
     def source(
         task_index: int, transitions: int | None, trajectories: int | None
@@ -264,7 +285,7 @@ def expert_demonstration_source(
         return load_or_collect(
             env_id,
             task,
-            collection_seed,
+            PRETRAINING_DEMO_SEED,
             root,
             transitions=transitions,
             trajectories=trajectories,

@@ -268,9 +268,7 @@ def run_cell(
             cell.env_id,
             budgets.pretrain_env_steps,
             cell.seed,
-            demonstration_source=expert_demonstration_source(
-                cell.env_id, cell.seed, paths.datasets
-            ),
+            demonstration_source=expert_demonstration_source(cell.env_id, paths.datasets),
             progress=agent_progress,
         )
         c0 = time.process_time()

@@ -1025,7 +1025,7 @@ def _budget_lines(cond: dict) -> list[str]:
     lines = [
         "| agent | settings | pre-training env steps used (budget) | IRL gradient steps "
         "used, median (range) (budget) | online IRL env steps used (budget) | expert "
-        "transitions outside the test demonstrations, per seed |",
+        "transitions outside the test demonstrations, per seed (one set all seeds share) |",
         "| --- | --- | --- | --- | --- | --- |",
     ]
     for agent, b in cond["budgets"].items():

@@ -294,7 +294,29 @@ class SweepSpec:
             "learner": reference["learner"],
             "reward_scores": reference["reward_scores"],
             "reference_reoptimise": reference["reference_reoptimise"],
+            **self._pretraining_demonstrations(cell),
         }
+
+    def pretraining_demo_transitions(self, agent: str, env_id: str) -> int:
+        """Expert transitions per pre-training task that ``agent`` asks its suite for (its
+        config's ``pretrain_demo_transitions`` where its class ``uses_pretraining_demonstrations``;
+        else 0)."""
+        from basis_bench.harness.agents import resolve_agent
+
+        cls = resolve_agent(agent)
+        if not getattr(cls, "uses_pretraining_demonstrations", False):
+            return 0
+        overrides = self.agent_configs.get(agent, {})
+        return int(cls.config_class.for_env(env_id, **overrides).pretrain_demo_transitions)
+
+    def _pretraining_demonstrations(self, cell: Cell) -> dict:
+        """The pre-training demonstration set of an agent that uses one (none for the others,
+        whose results do not depend on it)."""
+        from basis_bench.rollouts import PRETRAINING_DEMO_SEED
+
+        if not self.pretraining_demo_transitions(cell.agent, cell.env_id):
+            return {}
+        return {"pretraining_demonstrations": {"collection_seed": PRETRAINING_DEMO_SEED}}
 
     def digest(self) -> str:
         """A short hash of the settings (names a custom sweep's folder)."""

@@ -247,9 +247,14 @@ def plan_sweep(spec: SweepSpec, sweep_dir: Path, *, check: bool = True) -> tuple
 def prepare(
     spec: SweepSpec, paths: Paths, cells, console: Console | None = None, warn=None
 ) -> None:
-    """Datasets (the largest count per env, task, seed) and references for ``cells``;
-    ``warn(line)`` is told of a corrupt reference that is rebuilt."""
-    from basis_bench.harness.data import ensure_dataset, ensure_reference
+    """Datasets (the largest count per env, task, seed; mt-irl's shared pre-training-task
+    datasets) and references for ``cells``; ``warn(line)`` is told of a corrupt reference that
+    is rebuilt."""
+    from basis_bench.harness.data import (
+        ensure_dataset,
+        ensure_pretraining_datasets,
+        ensure_reference,
+    )
 
     # The largest count of the spec's cells of each (env, task, seed) to prepare, whichever of
     # them are left: each count takes a prefix of one dataset, whose sha256 every record names.
@@ -259,10 +264,21 @@ def prepare(
         key = (cell.env_id, cell.task, cell.seed)
         if key in keys:
             largest[key] = max(largest[key], cell.n_demos)
+    shared: dict[str, int] = defaultdict(int)  # mt-irl's pre-training-task demonstrations
+    for cell in cells:
+        wanted = spec.pretraining_demo_transitions(cell.agent, cell.env_id)
+        shared[cell.env_id] = max(shared[cell.env_id], wanted)
     status = console.status("") if console is not None else None
     if status is not None:
         status.start()
     try:
+        for env_id, n in sorted(shared.items()):
+            if n:
+                if status is not None:
+                    status.update(f"pre-training-task demonstrations: {env_id}")
+                what = f"the pre-training-task demonstrations of {env_id}"
+                with _write_errors(what, paths.datasets):
+                    ensure_pretraining_datasets(env_id, n, paths.datasets)
         for (env_id, task, seed), n in sorted(largest.items()):
             if status is not None:
                 status.update(f"demonstrations and references: {env_id} {task} seed {seed}")

@@ -123,6 +123,7 @@ class MultiTaskIRLAgent(BasisAgent):
 
     name: ClassVar[str] = "mt-irl"
     has_reward: ClassVar[bool] = True
+    uses_pretraining_demonstrations: ClassVar[bool] = True
     config_class: ClassVar[type] = MTIRLConfig
 
     def __init__(self, env_id: str, seed: int, config=None):
