@@ -201,7 +201,7 @@ def test_the_csv_has_the_class_settings_budget_and_code_version_columns(tmp_path
     assert row["pretrain_env_steps_budget"] == str(quick.pretrain_env_steps)
     assert row["irl_gradient_steps_budget"] == str(quick.irl_gradient_steps)
     assert row["irl_env_steps_used"] == "0" and row["expert_transitions_outside_test"] == "30000"
-    provenance = committed()["provenance"]
+    provenance = records[0]["provenance"]
     assert row["basis_bench_version"] == provenance["package_versions"]["basis-bench"]
     assert row["git_revision"] == provenance["git_revision"]
     assert row["agent_code"] == "c0de"

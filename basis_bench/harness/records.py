@@ -155,10 +155,13 @@ _GIT_REVISION: str | None = None
 
 
 def git_revision() -> str | None:
-    """The source tree's commit (with ``-dirty`` when it has changes), or None outside git."""
+    """The source tree's commit (with ``-dirty`` when the package's source has uncommitted
+    changes), or None outside git. Only the package counts: a sweep into a committed results
+    folder rewrites its tracked manifest and records, which says nothing about the code."""
     global _GIT_REVISION
     if _GIT_REVISION is None:
-        root = Path(__file__).resolve().parents[2]
+        package = Path(__file__).resolve().parents[1]
+        root = package.parent
         try:
             rev = subprocess.run(
                 ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10
@@ -167,7 +170,7 @@ def git_revision() -> str | None:
                 _GIT_REVISION = ""
             else:
                 dirty = subprocess.run(
-                    ["git", "status", "--porcelain", "--untracked-files=no"],
+                    ["git", "status", "--porcelain", "--untracked-files=no", "--", str(package)],
                     cwd=root,
                     capture_output=True,
                     text=True,
