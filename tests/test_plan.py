@@ -224,8 +224,6 @@ def test_a_sweep_runs_whole_seeds_in_batches_that_keep_every_worker_busy():
 def test_the_pretraining_cost_is_a_fixed_part_plus_the_slope_between_two_lengths():
     from basis_bench.harness.costs import _agent_units
 
-    env = {"expert_episode_steps": 10.0, "expert_episode_s": 1.0}
-
     def record(pretrain_cpu_s, n=32):
         timing = {"pretrain_cpu_s": pretrain_cpu_s, "fit_cpu_s": 5.0, "reoptimise_cpu_s": 2.0}
         timing["cpu_s"] = pretrain_cpu_s + 5.0 + 2.0 + 1.0
@@ -237,13 +235,13 @@ def test_the_pretraining_cost_is_a_fixed_part_plus_the_slope_between_two_lengths
         }
 
     # 10 s at 8,000 steps, 30 s at 16,000: 2.5 ms a step past a fixed part of -10 s -> 0
-    units = _agent_units(record(0.0, 256), record(10.0), env, 8_000, (16_000, record(30.0)))
+    units = _agent_units(record(0.0, 256), record(10.0), 8_000, (16_000, record(30.0)))
     assert units["pretrain_step_s"] == pytest.approx(20.0 / 8_000)
     assert units["pretrain_fixed_s"] == 0.0
     # 10 s at 8,000, 14 s at 16,000: 0.5 ms a step and 6 s fixed; the plan's 300k: 156 s
-    units = _agent_units(record(0.0, 256), record(10.0), env, 8_000, (16_000, record(14.0)))
+    units = _agent_units(record(0.0, 256), record(10.0), 8_000, (16_000, record(14.0)))
     assert units["pretrain_fixed_s"] + 300_000 * units["pretrain_step_s"] == pytest.approx(156.0)
-    alone = _agent_units(record(0.0, 256), record(10.0), env, 8_000)  # one length: the mean
+    alone = _agent_units(record(0.0, 256), record(10.0), 8_000)  # one length: the mean
     assert (
         alone["pretrain_step_s"] == pytest.approx(10.0 / 8_000) and alone["pretrain_fixed_s"] == 0
     )

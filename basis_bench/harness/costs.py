@@ -172,25 +172,16 @@ def _calibration_spec(
     )
 
 
-def _pretrain_cpu_s(record: dict, env: dict) -> float:
-    """A record's pre-training CPU seconds, less mt-irl's collection of its pre-training
-    demonstrations (the plan counts those as demonstrations)."""
-    demos = record.get("pretrain", {}).get("demonstrations_used") or []
-    collected = sum(d.get("transitions", 0) for d in demos if isinstance(d, dict))
-    seconds = _cpu(record["timing"], "pretrain")
-    return max(seconds - collected / env["expert_episode_steps"] * env["expert_episode_s"], 0.0)
-
-
-def _agent_units(record: dict, small: dict, env: dict, steps: int, longer=None) -> dict:
+def _agent_units(record: dict, small: dict, steps: int, longer=None) -> dict:
     """Unit costs of one agent from its two calibration records (``record``: the larger count,
     pre-trained state cached; ``small``: the first, which pre-trained). ``longer``: ``(steps,
     record)`` of a second pre-training, ``steps`` longer: pre-training costs ``pretrain_fixed_s
     + env steps x pretrain_step_s``, the slope between the two (updates start late, so the cost
     per step of a short pre-training is below that of a long one); without it, the mean."""
-    pretrain_s = _pretrain_cpu_s(small, env)
+    pretrain_s = _cpu(small["timing"], "pretrain")
     step_s, fixed_s = (pretrain_s / steps if steps else 0.0), 0.0
     if longer is not None and longer[0] > steps:
-        step_s = max(_pretrain_cpu_s(longer[1], env) - pretrain_s, 0.0) / (longer[0] - steps)
+        step_s = max(_cpu(longer[1]["timing"], "pretrain") - pretrain_s, 0.0) / (longer[0] - steps)
         fixed_s = max(pretrain_s - step_s * steps, 0.0)
     gradient_steps = small["budgets"]["irl_gradient_steps"]
     units = {
@@ -265,7 +256,7 @@ def calibrate(spec: SweepSpec, root: Path, console: Console) -> Path:
                         longer[agent] = (longer_steps, record)
             for agent, (small, large) in records.items():
                 if small["status"] == "ok" and large["status"] == "ok":
-                    agents[agent] = _agent_units(large, small, env, steps, longer.get(agent))
+                    agents[agent] = _agent_units(large, small, steps, longer.get(agent))
                 else:
                     console.print(f"[yellow]note:[/yellow] {agent} failed its calibration cell")
     costs.update(
