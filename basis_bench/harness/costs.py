@@ -420,8 +420,9 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=Non
         cached = _pretrain_cached(spec, paths, agent, env_id, seed)
         row["to_do"] += len(cells)
         row["pretrain_cached"] += int(cached)
-        wanted = spec.pretraining_demo_transitions(agent, env_id)
-        shared_demos[env_id] = max(shared_demos.get(env_id, 0), wanted)
+        shared_demos[env_id] = max(
+            shared_demos.get(env_id, 0), spec.pretraining_demo_transitions(agent, env_id)
+        )
         if units is None:
             result.missing.append((env_id, agent))
         budget = spec.budgets_for(env_id)

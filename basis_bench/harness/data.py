@@ -234,22 +234,13 @@ def ensure_dataset(env_id: str, task: str, seed: int, transitions: int, root: Pa
     return load_or_collect(env_id, task, seed, root, transitions=transitions)[0]
 
 
-def ensure_pretraining_datasets(
-    env_id: str, transitions: int, root: Path, progress: bool = False
-) -> list[str]:
+def ensure_pretraining_datasets(env_id: str, transitions: int, root: Path) -> list[str]:
     """The ids of mt-irl's pre-training-task datasets of ``env_id`` under ``root`` (one per
     pre-training task, from :data:`~basis_bench.rollouts.PRETRAINING_DEMO_SEED`), each holding
     at least ``transitions``: collected once, before any cell asks, so that two workers never
     collect the same set."""
     return [
-        load_or_collect(
-            env_id,
-            task.name,
-            PRETRAINING_DEMO_SEED,
-            root,
-            transitions=transitions,
-            progress=progress,
-        )[0]
+        load_or_collect(env_id, task.name, PRETRAINING_DEMO_SEED, root, transitions=transitions)[0]
         for task in task_space(env_id).train
     ]
 

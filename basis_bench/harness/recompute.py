@@ -146,9 +146,9 @@ def _rerun(candidate: Candidate, paths: Paths, say) -> str | None:
             if kind == "stage":
                 say(f"recomputing {escape(cell_id)}: {escape(str(stage))}")
 
-    # As the sweep did: the seed's dataset at the largest count of its cells, whose prefix each
-    # count takes (a dataset collected up to this cell's count alone has another sha256).
-    prepare(spec, paths, [c for c in spec.cells() if c.group[1:] == cell.group[1:]])
+    # As the sweep did: prepare collects the seed's dataset at the spec's largest count, whose
+    # prefix each count takes (a dataset of this cell's count alone has another sha256).
+    prepare(spec, paths, [cell])
     (fresh,) = run_group([cell.to_dict()], spec.to_dict(), paths.to_dict(), events=Events())
     fresh = json_ready(fresh)
     if fresh["status"] != "ok":
