@@ -586,6 +586,62 @@ def test_mt_irl_pretraining_demonstrations_are_one_set_that_every_seed_shares(
     assert "demonstrations" not in keys["basis"]
 
 
+def _leaves(value, path: str = "") -> dict:
+    """A JSON value's leaves by their path."""
+    if isinstance(value, dict):
+        return {
+            k: v for key, item in value.items() for k, v in _leaves(item, f"{path}/{key}").items()
+        }
+    if isinstance(value, list):
+        return {
+            k: v for i, item in enumerate(value) for k, v in _leaves(item, f"{path}/{i}").items()
+        }
+    return {path: value}
+
+
+def test_preparation_on_two_workers_writes_the_same_files_as_in_one_process(tmp_path):
+    """The sweep's preparation runs its units (mt-irl's shared datasets, each seed's dataset and
+    reference) on the sweep's workers: in a pool of two they give the same data as in order in
+    this process (the reference's floats to round-off: this process's BLAS may use more threads
+    than a worker's), and a second preparation finds everything current."""
+    import dataclasses
+    import json
+
+    from basis_bench.harness.evaluate import Paths
+    from basis_bench.harness.preparation import preparation_units
+    from basis_bench.harness.sweep import prepare
+
+    spec = dataclasses.replace(
+        tiny_spec(["mt-irl", "bc"], demos=(20,), seeds=(0, 1)),
+        agent_configs={"mt-irl": {"pretrain_demo_transitions": 30}},
+    )
+    kinds = [u.kind for u in preparation_units(spec, spec.cells())]
+    assert kinds.count("demonstrations") == kinds.count("reference") == 2
+    assert kinds.count("pretraining-demonstrations") >= 2 and kinds[0] == kinds[1]
+    prepare(spec, Paths(tmp_path / "one" / "sweep", tmp_path / "one"), spec.cells())
+    prepare(spec, Paths(tmp_path / "two" / "sweep", tmp_path / "two"), spec.cells(), workers=2)
+
+    def files(name: str) -> dict[str, Path]:
+        root = tmp_path / name
+        return {str(p.relative_to(root)): p for p in sorted(root.rglob("*")) if p.is_file()}
+
+    one, two = files("one"), files("two")
+    assert sorted(one) == sorted(two)
+    data = [k for k in one if k.endswith((".hdf5", ".npz"))]
+    assert any("s3000" in k for k in data) and any("references" in k for k in data)
+    assert [k for k in data if one[k].read_bytes() != two[k].read_bytes()] == []
+    for key in [k for k in one if "references" in k and k.endswith(".json")]:
+        mine, theirs = (_leaves(json.loads(f[key].read_text())) for f in (one, two))
+        assert sorted(mine) == sorted(theirs)
+        differ = [k for k in mine if theirs[k] != mine[k]]
+        assert all(isinstance(mine[k], float) for k in differ), differ
+        assert [k for k in differ if theirs[k] != pytest.approx(mine[k], rel=1e-12)] == []
+    before = {p: p.stat().st_mtime_ns for p in (tmp_path / "two").rglob("*") if p.is_file()}
+    prepare(spec, Paths(tmp_path / "two" / "sweep", tmp_path / "two"), spec.cells(), workers=2)
+    after = {p: p.stat().st_mtime_ns for p in (tmp_path / "two").rglob("*") if p.is_file()}
+    assert before == after  # nothing rewritten
+
+
 def test_expert_demonstration_source_stores_and_reuses_datasets(tmp_path, monkeypatch):
     """mt-irl's pre-training demonstrations: the demo stream of collection seed 3000, which
     every run seed shares."""

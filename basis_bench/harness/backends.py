@@ -4,7 +4,9 @@ A backend runs one job (the sweep's :func:`~basis_bench.harness.sweep.run_group`
 cells, as ``job(cells, spec_dict, paths_dict, events)``, and carries the events the jobs put on
 ``events`` back to the driver's ``on_event(kind, cell_id, a, b)`` as they come. :func:`run_groups`
 picks one: this process (``local`` with ``workers=1``), a pool of spawned processes (``local``
-with more workers) or Ray (``ray``). The events are opaque here but for two kinds:
+with more workers) or Ray (``ray``). The same machinery runs the sweep's preparation (job
+:func:`~basis_bench.harness.preparation.run_units`, one unit per group): a "cell" here is
+anything with a ``cell_id`` and a ``to_dict()``. The events are opaque here but for these kinds:
 
 * ``("record", cell_id, record, None)``, put by the job when a cell ends: the driver writes the
   record (so every record is written by one process, which sees every write failure);

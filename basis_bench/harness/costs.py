@@ -14,9 +14,10 @@ the sweep already has ``ok`` records of an agent on an env (an earlier sitting),
 CPU seconds per phase (:func:`measured_phases`, the median over seeds at each count) replace
 that agent's unit costs:
 
-* demonstrations: each (env, task, seed) dataset to collect, whole expert episodes up to the
-  largest count, and once per env (with its first seed) mt-irl's ``pretrain_demo_transitions``
-  of every pre-training task, which all seeds share;
+* demonstrations: each dataset the sweep's preparation collects
+  (:func:`~basis_bench.harness.preparation.preparation_units`), whole expert episodes up to its
+  size: each (env, task, seed)'s at the largest count, and mt-irl's shared pre-training-task
+  datasets once per env;
 * references: the expert, random, pre-training experts' and learner's episodes of
   :func:`~basis_bench.harness.data.ensure_reference`;
 * pre-training: a fixed part plus env steps x seconds per step, for the first cell of a group
@@ -30,10 +31,10 @@ that agent's unit costs:
   scores and the rest of the cell).
 
 The unit costs are CPU seconds (``time.process_time``, every job being single-threaded), so a
-calibration on a busy machine still measures them. Preparation runs in the driver, then the
-groups on ``workers`` processes in order (the pool's schedule): the wall time with a free core
-per worker is, seed by seed, the seed's preparation plus its groups' makespan (the sweep's
-schedule, :mod:`basis_bench.harness.sweep`); at the current load each worker gets
+calibration on a busy machine still measures them. The sweep runs batch after batch of seeds,
+each its preparation units, then its groups, on ``workers`` processes in order (the pool's
+schedule): the wall time with a free core per worker is the sum over batches of the units'
+makespan plus the groups' (:mod:`basis_bench.harness.sweep`); at the current load each worker gets
 :func:`cpu_share` of a core, and the plan prints that wall time too. CPU hours are the sum.
 :func:`project_cells` gives the time limit of :mod:`basis_bench.harness.sweep` each cell's
 projected seconds, from measured records of the same agent and env where there are some.
@@ -58,6 +59,7 @@ from rich.table import Table
 
 from basis_bench.budgets import Budgets
 from basis_bench.harness.evaluate import Paths
+from basis_bench.harness.preparation import Unit, preparation_units
 from basis_bench.harness.records import RecordError, read_json, read_record, record_path
 from basis_bench.harness.spec import Cell, SweepSpec, seed_batches
 from basis_bench.io import atomic_write_json
@@ -378,7 +380,6 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=Non
     of ``to_do``, cells)."""
     from basis_bench.demos import default_dataset_id
     from basis_bench.harness.data import demo_dataset_id, expert_description
-    from basis_bench.rollouts import PRETRAINING_DEMO_SEED
 
     if to_do is None:
         from basis_bench.harness.sweep import plan_sweep
@@ -402,14 +403,9 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=Non
                 "pretrain_cached": 0,
                 **dict.fromkeys(PHASES[2:], 0.0),
             }
-    largest: dict[tuple, int] = defaultdict(int)
-    for cell in to_do:
-        key = (cell.env_id, cell.seed)
-        largest[key] = max(largest[key], cell.n_demos)
     groups: dict[tuple, list[Cell]] = defaultdict(list)
     for cell in to_do:
         groups[cell.group].append(cell)
-    shared_demos: dict[str, int] = {}  # mt-irl's pre-training-task datasets, one set per env
     measured = measured_phases(spec, paths)
     result.measured = sorted({(e, a) for a, e, _ in measured})
     for (agent, env_id, _task, seed), cells in groups.items():
@@ -420,9 +416,6 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=Non
         cached = _pretrain_cached(spec, paths, agent, env_id, seed)
         row["to_do"] += len(cells)
         row["pretrain_cached"] += int(cached)
-        shared_demos[env_id] = max(
-            shared_demos.get(env_id, 0), spec.pretraining_demo_transitions(agent, env_id)
-        )
         if units is None:
             result.missing.append((env_id, agent))
         budget = spec.budgets_for(env_id)
@@ -451,49 +444,51 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=Non
             result.cells[cell.cell_id] = phases
             for phase, seconds in phases.items():
                 row[phase] += seconds
-    prepare_s: dict[tuple, float] = {}
-    for (env_id, seed), n in largest.items():
-        row, env = result.envs[env_id], costs.get("envs", {}).get(env_id)
-        before = row["demonstrations"] + row["references"]
-        wanted = [(demo_dataset_id(env_id, spec.task, seed), n)]
-        transitions = shared_demos.pop(env_id, 0)
-        if transitions:  # mt-irl's, prepared with the env's first batch for every seed
-            description = expert_description(env_id)
-            wanted += [
-                (
-                    default_dataset_id(env_id, t, description, PRETRAINING_DEMO_SEED),
-                    transitions,
+    # Preparation: the sweep's units (datasets, references), each once, costed by kind.
+    unit_s: dict[Unit, float] = {}
+    for unit in preparation_units(spec, to_do):
+        row, env = result.envs[unit.env_id], costs.get("envs", {}).get(unit.env_id)
+        seconds = 0.0
+        if unit.kind == "reference":
+            row["refs"] += 1
+            settings = spec.reference_settings(unit.env_id, unit.task)
+            if _reference_cached(paths.sweep_dir, unit.env_id, unit.task, unit.seed, settings):
+                row["refs_cached"] += 1
+            elif env:
+                expert, random, learner = _reference_episodes(spec, unit.env_id)
+                seconds = (
+                    expert * env["expert_episode_s"]
+                    + random * env["random_episode_s"]
+                    + learner * env["learner_episode_s"]
                 )
-                for t in _train_names(env_id)
-            ]
-        for dataset_id, transitions in wanted:
+                row["references"] += seconds
+        else:
             row["datasets"] += 1
-            if _dataset_has(dataset_id, paths.datasets, transitions):
+            if unit.kind == "demonstrations":
+                dataset_id = demo_dataset_id(unit.env_id, unit.task, unit.seed)
+            else:
+                description = expert_description(unit.env_id)
+                dataset_id = default_dataset_id(unit.env_id, unit.task, description, unit.seed)
+            if _dataset_has(dataset_id, paths.datasets, unit.transitions):
                 row["datasets_cached"] += 1
             elif env:
-                episodes = math.ceil(transitions / env["expert_episode_steps"])
-                row["demonstrations"] += episodes * env["expert_episode_s"]
-        row["refs"] += 1
-        settings = spec.reference_settings(env_id, spec.task)
-        if _reference_cached(paths.sweep_dir, env_id, spec.task, seed, settings):
-            row["refs_cached"] += 1
-        elif env:
-            expert, random, learner = _reference_episodes(spec, env_id)
-            row["references"] += (
-                expert * env["expert_episode_s"]
-                + random * env["random_episode_s"]
-                + learner * env["learner_episode_s"]
-            )
-        prepare_s[(env_id, seed)] = row["demonstrations"] + row["references"] - before
-    # The sweep's schedule (seed_batches): a batch's preparation in the driver, then its groups.
+                episodes = math.ceil(unit.transitions / env["expert_episode_steps"])
+                seconds = episodes * env["expert_episode_s"]
+                row["demonstrations"] += seconds
+        unit_s[unit] = seconds
+    # The sweep's schedule (seed_batches): a batch's units on the workers (a unit prepared by
+    # an earlier batch is current by then), then its groups.
     result.wall_s = 0.0
+    prepared: set[Unit] = set()
     for batch in seed_batches(sorted(to_do, key=all_cells.index), workers):
-        keys = dict.fromkeys((c.env_id, c.seed) for c in batch)
+        units = [u for u in preparation_units(spec, batch) if u not in prepared]
+        prepared.update(units)
         group_s = [
             sum(sum(result.cells[c.cell_id].values()) for c in groups[g])
             for g in dict.fromkeys(c.group for c in batch)
         ]
-        result.wall_s += sum(prepare_s.get(k, 0.0) for k in keys) + _makespan(group_s, workers)
+        result.wall_s += _makespan([unit_s[u] for u in units], workers)
+        result.wall_s += _makespan(group_s, workers)
     return result
 
 
@@ -600,7 +595,7 @@ def print_plan(result: Plan, spec: SweepSpec, costs: dict, console: Console) -> 
         f"projected wall time on {result.workers} worker(s): [bold]{_hours(result.wall_s)}"
         f"[/bold] ({result.wall_s / 3600:.2f} h) with a free core per worker; at the current "
         f"load ({result.share:.0%} of a core per worker): {_hours(result.loaded_wall_s)} "
-        "(seed by seed: its preparation in the driver, then its groups in order)"
+        "(batch by batch: its datasets and references, then its groups, on the workers)"
     )
     console.print(
         f"unit costs: CPU seconds measured {costs.get('measured', '?')} on "

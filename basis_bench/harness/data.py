@@ -7,7 +7,8 @@
   ``n`` are the same whatever the dataset's size). mt-irl's pre-training-task demonstrations
   (:func:`expert_demonstration_source`) come the same way from the demo stream of
   :data:`~basis_bench.rollouts.PRETRAINING_DEMO_SEED`, one set per env and task that every run
-  seed shares (:func:`ensure_pretraining_datasets` collects it before any cell asks).
+  seed shares (the sweep's preparation, :mod:`basis_bench.harness.preparation`, collects it
+  before any cell asks).
   Both go through :func:`load_or_collect`.
 * **Reference** (format :data:`REFERENCE_FORMAT`), once per (env, task, seed), in the sweep
   folder's ``references/<env>--<task>--s<seed>{.json,.npz,--coverage.npz}`` (read with
@@ -98,7 +99,6 @@ __all__ = [
     "score_reward",
     "demo_dataset_id",
     "ensure_dataset",
-    "ensure_pretraining_datasets",
     "ensure_reference",
     "expert_demonstration_source",
     "expert_description",
@@ -232,17 +232,6 @@ def ensure_dataset(env_id: str, task: str, seed: int, transitions: int, root: Pa
     """The id of the task's demonstration dataset of run ``seed`` under ``root``, holding
     at least ``transitions`` (see :func:`load_or_collect`)."""
     return load_or_collect(env_id, task, seed, root, transitions=transitions)[0]
-
-
-def ensure_pretraining_datasets(env_id: str, transitions: int, root: Path) -> list[str]:
-    """The ids of mt-irl's pre-training-task datasets of ``env_id`` under ``root`` (one per
-    pre-training task, from :data:`~basis_bench.rollouts.PRETRAINING_DEMO_SEED`), each holding
-    at least ``transitions``: collected once, before any cell asks, so that two workers never
-    collect the same set."""
-    return [
-        load_or_collect(env_id, task.name, PRETRAINING_DEMO_SEED, root, transitions=transitions)[0]
-        for task in task_space(env_id).train
-    ]
 
 
 def expert_demonstration_source(

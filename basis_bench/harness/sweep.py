@@ -9,8 +9,8 @@
 2. writes the **manifest** (spec and cell ids) and sorts the cells: a cell whose record reads,
    follows the schema, has status ``ok`` and the same settings is done; a missing, corrupted,
    invalid, stale or failed record is redone;
-3. **prepares** datasets and references (see :mod:`basis_bench.harness.data`) for the cells to do
-   of one (env, task, seed) at a time, then
+3. **prepares** datasets and references (see :mod:`basis_bench.harness.preparation`) for the
+   cells to do of a batch of seeds, on the workers that then run the cells, then
 4. **runs** them, grouped by (agent, env, task, seed) so one pre-training serves every
    demonstration count of the group (cached by :func:`~basis_bench.agents.pretrain_or_load`):
    here (``workers=1``), in a spawned process pool, or on Ray (``backend="ray"``; see
@@ -68,6 +68,7 @@ from rich.markup import escape
 from basis_bench.harness.agents import resolve_agent
 from basis_bench.harness.backends import SweepAborted, check_backend, init_worker, run_groups
 from basis_bench.harness.evaluate import Paths, run_cell
+from basis_bench.harness.preparation import Unit, preparation_units, run_units
 from basis_bench.harness.records import (
     CELLS_DIR,
     MANIFEST_FORMAT,
@@ -245,65 +246,64 @@ def plan_sweep(spec: SweepSpec, sweep_dir: Path, *, check: bool = True) -> tuple
 
 
 def prepare(
-    spec: SweepSpec, paths: Paths, cells, console: Console | None = None, warn=None
+    spec: SweepSpec,
+    paths: Paths,
+    cells,
+    console: Console | None = None,
+    warn=None,
+    *,
+    backend: str = "local",
+    workers: int = 1,
+    address: str | None = None,
 ) -> None:
-    """Datasets (the largest count per env, task, seed; mt-irl's shared pre-training-task
-    datasets) and references for ``cells``; ``warn(line)`` is told of a corrupt reference that
-    is rebuilt."""
-    from basis_bench.harness.data import (
-        ensure_dataset,
-        ensure_pretraining_datasets,
-        ensure_reference,
-    )
+    """The datasets and references that ``cells`` need (:mod:`~basis_bench.harness.preparation`),
+    prepared on ``backend`` with ``workers`` like the cells, one unit per job; ``console``
+    shows the progress, ``warn(line)`` is told of a corrupt reference that is rebuilt. The first
+    unit that fails stops the preparation: :class:`SweepWriteError` for a write, else
+    :class:`SweepAborted` (its traceback printed on ``console``)."""
+    units = preparation_units(spec, cells)
+    if not units:
+        return
+    warn = warn or (lambda line: None)
 
-    # The largest count of the spec's cells of each (env, task, seed) to prepare, whichever of
-    # them are left: each count takes a prefix of one dataset, whose sha256 every record names.
-    keys = {(cell.env_id, cell.task, cell.seed) for cell in cells}
-    largest: dict[tuple, int] = defaultdict(int)
-    for cell in spec.cells():
-        key = (cell.env_id, cell.task, cell.seed)
-        if key in keys:
-            largest[key] = max(largest[key], cell.n_demos)
-    shared: dict[str, int] = defaultdict(int)  # mt-irl's pre-training-task demonstrations
-    for cell in cells:
-        wanted = spec.pretraining_demo_transitions(cell.agent, cell.env_id)
-        shared[cell.env_id] = max(shared[cell.env_id], wanted)
-    status = console.status("") if console is not None else None
-    if status is not None:
-        status.start()
-    try:
-        for env_id, n in sorted(shared.items()):
-            if n:
-                if status is not None:
-                    status.update(f"pre-training-task demonstrations: {env_id}")
-                what = f"the pre-training-task demonstrations of {env_id}"
-                with _write_errors(what, paths.datasets):
-                    ensure_pretraining_datasets(env_id, n, paths.datasets)
-        for (env_id, task, seed), n in sorted(largest.items()):
-            if status is not None:
-                status.update(f"demonstrations and references: {env_id} {task} seed {seed}")
-            what = f"the demonstrations of {env_id} {task} seed {seed}"
-            with _write_errors(what, paths.datasets):
-                ensure_dataset(env_id, task, seed, n, paths.datasets)
+    def on_event(kind: str, name: str, a=None, b=None) -> None:
+        if kind == "record" and a["status"] != "ok":
+            if console is not None and a.get("errno") is None:  # a bug: show where
+                console.print(escape(a["traceback"]), style="dim", soft_wrap=True)
+            raise _preparation_error(Unit.from_dict(a["unit"]), a, paths)
+        if kind == "lost":
+            raise SweepAborted(f"preparing {name} failed: {a}")
+        if kind == "note":
+            warn(a)
+        elif display is not None:
+            display.event("done" if kind == "record" else kind, name, "ok", a and a.get("wall_s"))
 
-            def report(message, env_id=env_id, task=task, seed=seed):
-                if status is not None:
-                    status.update(f"reference {env_id} {task} seed {seed}: {message}")
+    display = None
+    with contextlib.ExitStack() as stack:
+        if console is not None:
+            display = stack.enter_context(
+                _Display(console, len(units), 0, True, label="preparation (datasets, references)")
+            )
+        run_groups(
+            backend,
+            run_units,
+            [[unit] for unit in units],
+            spec.to_dict(),
+            paths,
+            workers=min(workers, len(units)),
+            address=address,
+            on_event=on_event,
+        )
 
-            what = f"the reference of {env_id} {task} seed {seed}"
-            with _write_errors(what, paths.sweep_dir / "references"):
-                ensure_reference(
-                    paths.sweep_dir,
-                    env_id,
-                    task,
-                    seed,
-                    spec.reference_settings(env_id, task),
-                    report=report,
-                    warn=warn,
-                )
-    finally:
-        if status is not None:
-            status.stop()
+
+def _preparation_error(unit: Unit, result: dict, paths: Paths) -> SweepAborted:
+    """The error that a failed unit's ``result`` stops the sweep with."""
+    if result.get("errno") is None:
+        return SweepAborted(f"preparing {unit.what} failed: {result['error']}")
+    where = paths.sweep_dir / "references" if unit.kind == "reference" else paths.datasets
+    path = result.get("filename") or where
+    cause = describe_os_error(OSError(result["errno"], result.get("strerror") or result["error"]))
+    return SweepWriteError(f"cannot write {unit.what} ({path}): {cause}")
 
 
 @contextlib.contextmanager
@@ -376,10 +376,12 @@ def _groups(cells: list[Cell]) -> list[list[Cell]]:
 class _Display:
     """The sweep's progress: a bar over cells and a line per running cell."""
 
-    def __init__(self, console: Console, total: int, done: int, enabled: bool):
+    def __init__(
+        self, console: Console, total: int, done: int, enabled: bool, label: str = "sweep (cells)"
+    ):
         self.progress = progress_bar(enabled=enabled, console=console)
         self.console = console
-        self.sweep = self.progress.add_task("sweep (cells)", total=total, completed=done)
+        self.sweep = self.progress.add_task(label, total=total, completed=done)
         self.running: dict[str, int] = {}
 
     def __enter__(self):
@@ -497,6 +499,9 @@ def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, pr
             batch,
             console if progress else None,
             warn=lambda line: console.print(f"[yellow]{escape(line)}[/yellow]", soft_wrap=True),
+            backend=backend,
+            workers=workers,
+            address=address,
         )
         job = run_group
         if deadline is not None:
