@@ -19,8 +19,9 @@ from test_harness import FRUIT, REPO
 
 from basis_bench.cli import main
 from basis_bench.envs import register_env
-from basis_bench.harness.costs import PHASES, calibrate, load_costs, plan
+from basis_bench.harness.costs import PHASES, Plan, calibrate, load_costs, longest_first, plan
 from basis_bench.harness.evaluate import Paths
+from basis_bench.harness.preparation import Unit, preparation_units
 from basis_bench.harness.records import read_record
 from basis_bench.harness.spec import SweepSpec
 from basis_bench.harness.validate import validate_folder
@@ -202,8 +203,26 @@ def test_the_plan_projections_are_positive_and_add_up(toy_costs, tmp_path):
     assert sum(cpu[p] for p in PHASES[2:]) == pytest.approx(cells)
     prepare = cpu["demonstrations"] + cpu["references"]
     assert one.wall_s == pytest.approx(prepare + cells)  # one worker: everything in turn
-    assert prepare + cells / 2 <= two.wall_s < one.wall_s
+    # Two workers share the preparation units and the groups alike.
+    assert (prepare + cells) / 2 <= two.wall_s < one.wall_s
+    assert set(one.units) == {u.cell_id for u in preparation_units(spec, spec.cells())}
+    assert sum(one.units.values()) == pytest.approx(prepare)
     assert two.cpu_s() == pytest.approx(cpu)
+
+
+def test_the_sweeps_jobs_start_longest_first_by_the_plan():
+    """Groups of cells and preparation units alike, by their planned seconds; without a plan,
+    or between equals, in the given order."""
+    from basis_bench.harness.spec import Cell
+
+    a, b = Cell("bc", FRUIT, "test", 20, 0), Cell("basis", FRUIT, "test", 20, 0)
+    unit = Unit("reference", FRUIT, "test", 0)
+    planned = Plan(2, cells={a.cell_id: {"irl": 1.0}, b.cell_id: {"irl": 2.0, "pretraining": 5.0}})
+    planned.units[unit.cell_id] = 4.0
+    jobs = [[a], [unit], [b]]
+    assert longest_first(jobs, planned) == [[b], [unit], [a]]
+    assert longest_first(jobs, None) == jobs
+    assert longest_first([[a], [Unit("demonstrations", FRUIT, "test", 1, 9)]], planned)[0] == [a]
 
 
 def test_a_sweep_runs_whole_seeds_in_batches_that_keep_every_worker_busy():

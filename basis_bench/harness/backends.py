@@ -1,12 +1,12 @@
 """Backends: how the groups of a sweep's cells are executed.
 
-A backend runs one job (the sweep's :func:`~basis_bench.harness.sweep.run_group`) per group of
+A backend runs one job (the sweep's :func:`~basis_bench.harness.sweep.run_job`) per group of
 cells, as ``job(cells, spec_dict, paths_dict, events)``, and carries the events the jobs put on
 ``events`` back to the driver's ``on_event(kind, cell_id, a, b)`` as they come. :func:`run_groups`
 picks one: this process (``local`` with ``workers=1``), a pool of spawned processes (``local``
-with more workers) or Ray (``ray``). The same machinery runs the sweep's preparation (job
-:func:`~basis_bench.harness.preparation.run_units`, one unit per group): a "cell" here is
-anything with a ``cell_id`` and a ``to_dict()``. The events are opaque here but for these kinds:
+with more workers) or Ray (``ray``). The same machinery runs the sweep's preparation (one unit
+per group, beside the cells' groups): a "cell" here is anything with a ``cell_id`` and a
+``to_dict()``. The events are opaque here but for these kinds:
 
 * ``("record", cell_id, record, None)``, put by the job when a cell ends: the driver writes the
   record (so every record is written by one process, which sees every write failure);
@@ -455,6 +455,11 @@ def _drain_ray(events, tracker: _Tracker) -> None:
             tracker.event(*item)
 
 
+def _ray_task(job: Job, cells: list[dict], spec_dict: dict, paths_dict: dict, events):
+    """A Ray task: ``job`` on one group (``ray.remote`` takes functions, not partials)."""
+    return job(cells, spec_dict, paths_dict, events)
+
+
 def _run_ray(
     job: Job, groups, spec_dict, paths: Paths, workers: int, address, tracker: _Tracker
 ) -> None:
@@ -469,10 +474,11 @@ def _run_ray(
     pending: list = []
     try:
         events = Queue(actor_options={"num_cpus": 0})
-        remote = ray.remote(num_cpus=1)(job)
+        remote = ray.remote(num_cpus=1)(_ray_task)
         index_of = {}
         for index, group in enumerate(groups):
-            ref = remote.remote([c.to_dict() for c in group], spec_dict, paths.to_dict(), events)
+            cells = [c.to_dict() for c in group]
+            ref = remote.remote(job, cells, spec_dict, paths.to_dict(), events)
             index_of[ref] = index
             pending.append(ref)
         while pending:

@@ -32,10 +32,11 @@ that agent's unit costs:
 
 The unit costs are CPU seconds (``time.process_time``, every job being single-threaded), so a
 calibration on a busy machine still measures them. The sweep runs batch after batch of seeds,
-each its preparation units, then its groups, on ``workers`` processes in order (the pool's
-schedule): the wall time with a free core per worker is the sum over batches of the units'
-makespan plus the groups' (:mod:`basis_bench.harness.sweep`); at the current load each worker gets
-:func:`cpu_share` of a core, and the plan prints that wall time too. CPU hours are the sum.
+the first batch's preparation units alone, then each batch's groups with the next batch's
+units ahead of them, on ``workers`` processes in order (the pool's schedule): the wall time with
+a free core per worker is the sum of these calls' makespans (:mod:`basis_bench.harness.sweep`);
+at the current load each worker gets :func:`cpu_share` of a core, and the plan prints that wall
+time too. CPU hours are the sum.
 :func:`project_cells` gives the time limit of :mod:`basis_bench.harness.sweep` each cell's
 projected seconds, from measured records of the same agent and env where there are some.
 """
@@ -290,6 +291,8 @@ class Plan:
     agents: dict = dataclasses.field(default_factory=dict)
     cells: dict = dataclasses.field(default_factory=dict)
     """Cell id -> its seconds per phase (the cells to do)."""
+    units: dict = dataclasses.field(default_factory=dict)
+    """Preparation unit name -> its seconds (0 where its files are current)."""
     wall_s: float = 0.0
     """With a free core per worker (the unit costs are CPU seconds)."""
     share: float = 1.0
@@ -475,20 +478,26 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=Non
                 episodes = math.ceil(unit.transitions / env["expert_episode_steps"])
                 seconds = episodes * env["expert_episode_s"]
                 row["demonstrations"] += seconds
-        unit_s[unit] = seconds
-    # The sweep's schedule (seed_batches): a batch's units on the workers (a unit prepared by
-    # an earlier batch is current by then), then its groups.
-    result.wall_s = 0.0
+        unit_s[unit] = result.units[unit.cell_id] = seconds
+    # The sweep's schedule (seed_batches): the first batch's units, then each batch's groups
+    # with the next batch's units ahead of them (a unit prepared already is current by then).
+    batches = seed_batches(sorted(to_do, key=all_cells.index), workers)
     prepared: set[Unit] = set()
-    for batch in seed_batches(sorted(to_do, key=all_cells.index), workers):
+
+    def units_of(batch: list[Cell]) -> list[float]:
         units = [u for u in preparation_units(spec, batch) if u not in prepared]
         prepared.update(units)
+        return [unit_s[u] for u in units]
+
+    # Each call's jobs start longest first (longest_first), as the sweep starts them.
+    result.wall_s = _makespan(sorted(units_of(batches[0]), reverse=True), workers) if batches else 0
+    for index, batch in enumerate(batches):
         group_s = [
             sum(sum(result.cells[c.cell_id].values()) for c in groups[g])
             for g in dict.fromkeys(c.group for c in batch)
         ]
-        result.wall_s += _makespan([unit_s[u] for u in units], workers)
-        result.wall_s += _makespan(group_s, workers)
+        ahead = units_of(batches[index + 1]) if index + 1 < len(batches) else []
+        result.wall_s += _makespan(sorted(ahead + group_s, reverse=True), workers)
     return result
 
 
@@ -534,6 +543,24 @@ def _nearest(measured: dict, agent: str, env_id: str, n: int) -> dict[str, float
     counts = [k[2] for k in measured if k[:2] == (agent, env_id)]
     best = min(counts, key=lambda c: abs(math.log(c) - math.log(n)))
     return measured[(agent, env_id, best)]
+
+
+def longest_first(jobs: list[list], planned: Plan | None) -> list[list]:
+    """The sweep's jobs (groups of cells, or one preparation unit) in the order to start them:
+    the longest planned first (it shortens the makespan: no long job starts last), ties and
+    everything without a plan in the given order."""
+    if planned is None:
+        return list(jobs)
+
+    def seconds(job: list) -> float:
+        return sum(
+            planned.units.get(item.cell_id, 0.0)
+            if not isinstance(item, Cell)
+            else sum(planned.cells.get(item.cell_id, {}).values())
+            for item in job
+        )
+
+    return sorted(jobs, key=seconds, reverse=True)
 
 
 def _makespan(seconds: list[float], workers: int) -> float:
@@ -595,7 +622,7 @@ def print_plan(result: Plan, spec: SweepSpec, costs: dict, console: Console) -> 
         f"projected wall time on {result.workers} worker(s): [bold]{_hours(result.wall_s)}"
         f"[/bold] ({result.wall_s / 3600:.2f} h) with a free core per worker; at the current "
         f"load ({result.share:.0%} of a core per worker): {_hours(result.loaded_wall_s)} "
-        "(batch by batch: its datasets and references, then its groups, on the workers)"
+        "(batch by batch: its groups beside the next batch's datasets and references)"
     )
     console.print(
         f"unit costs: CPU seconds measured {costs.get('measured', '?')} on "

@@ -10,13 +10,15 @@
    follows the schema, has status ``ok`` and the same settings is done; a missing, corrupted,
    invalid, stale or failed record is redone;
 3. **prepares** datasets and references (see :mod:`basis_bench.harness.preparation`) for the
-   cells to do of a batch of seeds, on the workers that then run the cells, then
-4. **runs** them, grouped by (agent, env, task, seed) so one pre-training serves every
-   demonstration count of the group (cached by :func:`~basis_bench.agents.pretrain_or_load`):
-   here (``workers=1``), in a spawned process pool, or on Ray (``backend="ray"``; see
-   :mod:`basis_bench.harness.backends`). Each cell's record is written atomically, by this
-   process, as soon as it ends; a failing cell writes a ``failed`` record with its traceback and
-   the sweep goes on.
+   cells to do of the first batch of seeds (:func:`~basis_bench.harness.spec.seed_batches`), on
+   the workers, then
+4. **runs** them batch by batch, each batch's groups beside the next batch's preparation units
+   (so no worker waits between batches), grouped by (agent, env, task, seed) so one
+   pre-training serves every demonstration count of the group (cached by
+   :func:`~basis_bench.agents.pretrain_or_load`): here (``workers=1``), in a spawned process
+   pool, or on Ray (``backend="ray"``; see :mod:`basis_bench.harness.backends`). Each cell's
+   record is written atomically, by this process, as soon as it ends; a failing cell writes a
+   ``failed`` record with its traceback and the sweep goes on.
 
 Killed at any point, a rerun of the same command redoes exactly the cells without a valid record.
 
@@ -67,6 +69,7 @@ from rich.markup import escape
 
 from basis_bench.harness.agents import resolve_agent
 from basis_bench.harness.backends import SweepAborted, check_backend, init_worker, run_groups
+from basis_bench.harness.costs import longest_first
 from basis_bench.harness.evaluate import Paths, run_cell
 from basis_bench.harness.preparation import Unit, preparation_units, run_units
 from basis_bench.harness.records import (
@@ -255,45 +258,65 @@ def prepare(
     backend: str = "local",
     workers: int = 1,
     address: str | None = None,
+    planned=None,
 ) -> None:
     """The datasets and references that ``cells`` need (:mod:`~basis_bench.harness.preparation`),
-    prepared on ``backend`` with ``workers`` like the cells, one unit per job; ``console``
-    shows the progress, ``warn(line)`` is told of a corrupt reference that is rebuilt. The first
-    unit that fails stops the preparation: :class:`SweepWriteError` for a write, else
-    :class:`SweepAborted` (its traceback printed on ``console``)."""
+    prepared on ``backend`` with ``workers`` like the cells, one unit per job (the longest of
+    the cost plan ``planned`` first, where given); ``console`` shows the progress, ``warn(line)``
+    is told of a corrupt reference that is rebuilt. The first unit that fails stops the
+    preparation: :class:`SweepWriteError` for a write, else :class:`SweepAborted` (its
+    traceback printed on ``console``)."""
     units = preparation_units(spec, cells)
     if not units:
         return
-    warn = warn or (lambda line: None)
-
-    def on_event(kind: str, name: str, a=None, b=None) -> None:
-        if kind == "record" and a["status"] != "ok":
-            if console is not None and a.get("errno") is None:  # a bug: show where
-                console.print(escape(a["traceback"]), style="dim", soft_wrap=True)
-            raise _preparation_error(Unit.from_dict(a["unit"]), a, paths)
-        if kind == "lost":
-            raise SweepAborted(f"preparing {name} failed: {a}")
-        if kind == "note":
-            warn(a)
-        elif display is not None:
-            display.event("done" if kind == "record" else kind, name, "ok", a and a.get("wall_s"))
-
-    display = None
     with contextlib.ExitStack() as stack:
+        display = None
         if console is not None:
-            display = stack.enter_context(
-                _Display(console, len(units), 0, True, label="preparation (datasets, references)")
-            )
+            label = "preparation (datasets, references)"
+            display = stack.enter_context(_Display(console, len(units), 0, True, label=label))
+        preparing = _Preparing(paths, console, warn, display, counted=True)
         run_groups(
             backend,
             run_units,
-            [[unit] for unit in units],
+            longest_first([[unit] for unit in units], planned),
             spec.to_dict(),
             paths,
             workers=min(workers, len(units)),
             address=address,
-            on_event=on_event,
+            on_event=preparing.event,
         )
+
+
+class _Preparing:
+    """The driver's side of preparation units: shows their progress (``counted``: each unit
+    advances the display's bar) and stops the sweep at the first that fails."""
+
+    def __init__(self, paths: Paths, console, warn, display, counted: bool):
+        self.paths, self.console, self.display, self.counted = paths, console, display, counted
+        self.warn = warn or (lambda line: None)
+
+    def event(self, kind: str, name: str, a=None, b=None) -> None:
+        if kind == "record" and a["status"] != "ok":
+            if self.console is not None and a.get("errno") is None:  # a bug: show where
+                self.console.print(escape(a["traceback"]), style="dim", soft_wrap=True)
+            raise _preparation_error(Unit.from_dict(a["unit"]), a, self.paths)
+        if kind == "lost":
+            raise SweepAborted(f"preparing {name} failed: {a}")
+        if kind == "note":
+            self.warn(a)
+        elif self.display is not None:
+            if kind == "record":
+                self.display.event("done", name, "ok", a["wall_s"], advance=self.counted)
+            else:
+                self.display.event(kind, name, a, b)
+
+
+def run_job(items: list[dict], spec_dict: dict, paths_dict: dict, events=None, limits=None):
+    """The sweep's job on a worker: a preparation unit (:func:`~basis_bench.harness.
+    preparation.run_units`) or a group of cells (:func:`run_group`, with ``limits``)."""
+    if items and "kind" in items[0]:
+        return run_units(items, spec_dict, paths_dict, events)
+    return run_group(items, spec_dict, paths_dict, events, limits)
 
 
 def _preparation_error(unit: Unit, result: dict, paths: Paths) -> SweepAborted:
@@ -391,9 +414,9 @@ class _Display:
     def __exit__(self, *exc):
         return self.progress.__exit__(*exc)
 
-    def event(self, kind: str, cell_id: str, a=None, b=None) -> None:
+    def event(self, kind: str, cell_id: str, a=None, b=None, advance: bool = True) -> None:
         """``start``, ``stage`` and ``note`` events of the jobs; ``done`` (``a``: the status,
-        ``b``: the seconds or a reason) from the driver."""
+        ``b``: the seconds or a reason) from the driver, which advances the bar unless told."""
         if kind == "note":
             self.console.print(f"[yellow]{escape(str(a))}[/yellow]", soft_wrap=True)
         elif kind == "start":
@@ -409,7 +432,8 @@ class _Display:
             task = self.running.pop(cell_id, None)
             if task is not None:
                 self.progress.remove_task(task)
-            self.progress.advance(self.sweep)
+            if advance:
+                self.progress.advance(self.sweep)
             mark = "[green]ok[/green]" if a == "ok" else "[red]failed[/red]"
             if isinstance(b, int | float):
                 self.console.print(f"{mark} {escape(cell_id)} in {b:.1f} s")
@@ -491,37 +515,77 @@ def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, pr
     cells = [c for c, _ in to_do]
     deadline, project = limit
     projected = project(spec, paths, cells) if deadline is not None and project else {}
+    limits = Limits(deadline, projected) if deadline is not None else None
+
+    def warn(line: str) -> None:
+        console.print(f"[yellow]{escape(line)}[/yellow]", soft_wrap=True)
+
     # Ray's instance may hold more CPUs than --workers says: it gets every cell at once.
-    for batch in seed_batches(cells, workers) if backend == "local" else [cells]:
-        prepare(
-            spec,
-            paths,
-            batch,
-            console if progress else None,
-            warn=lambda line: console.print(f"[yellow]{escape(line)}[/yellow]", soft_wrap=True),
-            backend=backend,
-            workers=workers,
-            address=address,
-        )
-        job = run_group
-        if deadline is not None:
-            job = functools.partial(run_group, limits=Limits(deadline, projected))
+    batches = seed_batches(cells, workers) if backend == "local" else [cells]
+    prepared: set[Unit] = set()
+
+    def units_of(batch: list[Cell]) -> list[Unit]:
+        if limits is not None and not any(limits.fits(c) for c in batch):
+            return []  # the sitting ends before it: leave its preparation to the next one
+        units = [u for u in preparation_units(spec, batch) if u not in prepared]
+        prepared.update(units)
+        return units
+
+    shown = console if progress else None
+    planned = _planned(spec, paths, workers, cells, warn)
+    prepare(
+        spec,
+        paths,
+        batches[0],
+        shown,
+        warn,
+        backend=backend,
+        workers=workers,
+        address=address,
+        planned=planned,
+    )
+    prepared.update(preparation_units(spec, batches[0]))
+    for index, batch in enumerate(batches):
+        if limits is not None and not any(limits.fits(c) for c in batch):
+            break  # no cell of it would start: the sitting ends here
+        # The next batch's preparation runs beside this batch's groups (units first: they
+        # are long), so no worker waits for the driver between batches.
+        ahead = units_of(batches[index + 1]) if index + 1 < len(batches) else []
+        names = {u.cell_id for u in ahead}
         finished = result.total - len(run.left())
         with _Display(console, result.total, finished, progress) as display:
             run.display = display
+            preparing = _Preparing(paths, shown, warn, display, counted=False)
+
+            def on_event(kind, name, a=None, b=None, preparing=preparing, names=names):
+                (preparing.event if name in names else run.event)(kind, name, a, b)
+
             try:
                 run_groups(
                     backend,
-                    job,
-                    _groups(batch),
+                    functools.partial(run_job, limits=limits),
+                    longest_first([[u] for u in ahead] + _groups(batch), planned),
                     spec.to_dict(),
                     paths,
                     workers=workers,
                     address=address,
-                    on_event=run.event,
+                    on_event=on_event,
                 )
             finally:
                 run.display = None
+
+
+def _planned(spec: SweepSpec, paths: Paths, workers: int, cells: list[Cell], warn):
+    """The cost plan of ``cells`` (:func:`~basis_bench.harness.costs.plan`), which orders each
+    call's jobs longest first; None (jobs in the sweep's order), with a warning, where the unit
+    costs cannot be read."""
+    from basis_bench.harness.costs import load_costs, plan
+
+    try:
+        return plan(spec, paths, load_costs(paths.root), workers, to_do=cells)
+    except (RecordError, OSError) as error:
+        warn(f"no cost plan ({error}): the jobs start in the sweep's order")
+        return None
 
 
 class _Run:
