@@ -254,7 +254,7 @@ def test_other_writes_that_fail_stop_the_sweep(tmp_path, monkeypatch, what):
         expected = ["the sweep's manifest", "manifest.json"]
     elif what == "dataset":
         where = tmp_path / "results" / "datasets" / "basis-bench"
-        monkeypatch.setattr(data, "ensure_dataset", lambda *a: _raise(_enospc(where)))
+        monkeypatch.setattr(data, "ensure_dataset", lambda *a, **k: _raise(_enospc(where)))
         expected = [f"the demonstrations of {FRUIT} test seed 0", str(where)]
     else:
         monkeypatch.setattr(cache, "atomic_write_bytes", lambda p, b: _raise(_enospc(p)))

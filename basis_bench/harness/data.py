@@ -176,6 +176,7 @@ def load_or_collect(
     trajectories: int | None = None,
     demonstrator: Demonstrator | None = None,
     progress: bool = False,
+    workers: int | None = None,
 ) -> tuple[str, Demonstrations]:
     """``(dataset id, demonstrations)``: the first ``transitions`` (or ``trajectories``) of the
     demonstrator's dataset of ``task`` from the ``demo`` stream of collection seed ``seed``,
@@ -188,6 +189,8 @@ def load_or_collect(
     Arguments:
         demonstrator: default: the env's expert (:func:`expert_description`,
             :func:`~basis_bench.experts.load_expert`).
+        workers: processes that collect the episodes (the same episodes whatever their number);
+            default: the env card's for this machine.
     """
     if (transitions is None) == (trajectories is None):
         raise ValueError("give exactly one of transitions=N or trajectories=N")
@@ -210,7 +213,7 @@ def load_or_collect(
         seed=seed,
         kind="demo",
         progress=progress,
-        workers=env_card(env_id).workers(os.cpu_count()),
+        workers=workers or env_card(env_id).workers(os.cpu_count()),
     )
     mean_return = float(np.mean([e.total_return for e in episodes]))
     try:
@@ -228,10 +231,12 @@ def load_or_collect(
     return dataset_id, load_demonstrations(dataset_id, root=root, env_id=env_id, **amount)
 
 
-def ensure_dataset(env_id: str, task: str, seed: int, transitions: int, root: Path) -> str:
+def ensure_dataset(
+    env_id: str, task: str, seed: int, transitions: int, root: Path, workers: int | None = None
+) -> str:
     """The id of the task's demonstration dataset of run ``seed`` under ``root``, holding
     at least ``transitions`` (see :func:`load_or_collect`)."""
-    return load_or_collect(env_id, task, seed, root, transitions=transitions)[0]
+    return load_or_collect(env_id, task, seed, root, transitions=transitions, workers=workers)[0]
 
 
 def expert_demonstration_source(

@@ -94,8 +94,9 @@ def preparation_units(spec: SweepSpec, cells: list[Cell]) -> list[Unit]:
 
 def prepare_unit(unit: Unit, spec: SweepSpec, paths, report=None, warn=None) -> None:
     """Prepare ``unit`` under ``paths`` (:class:`~basis_bench.harness.evaluate.Paths`), unless
-    its files are current; ``report(message)`` is told each step, ``warn(line)`` of a stored
-    reference that fails its checksums (it is rebuilt)."""
+    its files are current, in this process (the sweep's workers run units side by side):
+    ``report(message)`` is told each step, ``warn(line)`` of a stored reference that fails its
+    checksums (it is rebuilt)."""
     from basis_bench.harness import data
 
     if unit.kind == "reference":
@@ -109,10 +110,17 @@ def prepare_unit(unit: Unit, spec: SweepSpec, paths, report=None, warn=None) -> 
             warn=warn,
         )
     elif unit.kind == "demonstrations":
-        data.ensure_dataset(unit.env_id, unit.task, unit.seed, unit.transitions, paths.datasets)
+        data.ensure_dataset(
+            unit.env_id, unit.task, unit.seed, unit.transitions, paths.datasets, workers=1
+        )
     else:
         data.load_or_collect(
-            unit.env_id, unit.task, unit.seed, paths.datasets, transitions=unit.transitions
+            unit.env_id,
+            unit.task,
+            unit.seed,
+            paths.datasets,
+            transitions=unit.transitions,
+            workers=1,
         )
 
 
