@@ -19,11 +19,12 @@ from test_harness import FRUIT, REPO
 
 from basis_bench.cli import main
 from basis_bench.envs import register_env
-from basis_bench.harness.costs import PHASES, Plan, calibrate, load_costs, longest_first, plan
+from basis_bench.harness.costs import PHASES, Plan, calibrate, load_costs, plan
 from basis_bench.harness.evaluate import Paths
 from basis_bench.harness.preparation import Unit, preparation_units
 from basis_bench.harness.records import read_record
 from basis_bench.harness.spec import SweepSpec
+from basis_bench.harness.sweep import plan_sweep
 from basis_bench.harness.validate import validate_folder
 
 DEMOS = "10,20,30,40,50,60,70,80"
@@ -191,8 +192,8 @@ def test_the_plan_projections_are_positive_and_add_up(toy_costs, tmp_path):
     spec, root = toy_costs
     costs = load_costs(root)
     assert costs["machine"]["cpu_count"] == os.cpu_count()
-    one = plan(spec, Paths(tmp_path / "sweep", root), costs, workers=1)
-    two = plan(spec, Paths(tmp_path / "sweep", root), costs, workers=2)
+    one = plan(spec, Paths(tmp_path / "sweep", root), costs, workers=1, to_do=spec.cells())
+    two = plan(spec, Paths(tmp_path / "sweep", root), costs, workers=2, to_do=spec.cells())
     assert len(one.cells) == len(spec.cells()) == 8
     for phases in one.cells.values():
         assert phases["irl"] > 0 and phases["evaluation"] > 0
@@ -214,6 +215,7 @@ def test_the_sweeps_jobs_start_longest_first_by_the_plan():
     """Groups of cells and preparation units alike, by their planned seconds; without a plan,
     or between equals, in the given order."""
     from basis_bench.harness.spec import Cell
+    from basis_bench.harness.sweep import longest_first
 
     a, b = Cell("bc", FRUIT, "test", 20, 0), Cell("basis", FRUIT, "test", 20, 0)
     unit = Unit("reference", FRUIT, "test", 0)
@@ -279,7 +281,8 @@ def test_the_plan_projects_the_rest_of_a_sweep_from_its_own_records(toy_costs, t
     run_sweep(spec, sweep, root=root, console=Console(quiet=True), progress=False)
     longer = SweepSpec(("bc",), (toy_env.TOY_ID,), (5, 20), (0, 1), epic=False)
     (sweep / "manifest.json").unlink()  # the same cells under a spec with one more seed
-    planned = plan(longer, Paths(sweep, root), load_costs(root))
+    to_do = [cell for cell, _ in plan_sweep(longer, sweep, check=False)[0]]
+    planned = plan(longer, Paths(sweep, root), load_costs(root), to_do=to_do)
     assert planned.measured == [(toy_env.TOY_ID, "bc")]
     assert sorted(planned.cells) == sorted(c.cell_id for c in longer.cells() if c.seed == 1)
     for n in (5, 20):
@@ -292,5 +295,5 @@ def test_the_plan_counts_mt_irls_shared_pretraining_datasets_once_per_env(tmp_pa
     """mt-irl's pre-training-task datasets serve every seed: 3 seeds of Fruit need 3 test
     datasets and one set of the 3 pre-training tasks', collected with the first seed."""
     spec = SweepSpec(("mt-irl", "bc"), ("BasisFruit-v1",), (20,), (0, 1, 2), epic=False)
-    planned = plan(spec, Paths(tmp_path / "sweep", tmp_path), load_costs())
+    planned = plan(spec, Paths(tmp_path / "sweep", tmp_path), load_costs(), to_do=spec.cells())
     assert planned.envs["BasisFruit-v1"]["datasets"] == 3 + 3

@@ -368,7 +368,7 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
     import torch
 
     from basis_bench.agents.registry import AgentError
-    from basis_bench.harness.costs import project_cells
+    from basis_bench.harness.costs import plan_cells, project_cells
     from basis_bench.harness.leaderboard import load_results, render_board
     from basis_bench.harness.spec import SweepError
     from basis_bench.harness.sweep import run_sweep, sweep_name
@@ -409,6 +409,7 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
             progress=not args.quiet,
             time_limit_s=None if limit is None else limit - (time.perf_counter() - start),
             project=project_cells,
+            planner=plan_cells,
         )
     except (SweepError, AgentError) as error:
         console.print(f"[red]error:[/red] {escape(str(error))}", soft_wrap=True)
@@ -481,7 +482,7 @@ def _plan_or_calibrate(args, spec, sweep_dir: Path, console: Console) -> int:
     """``--calibrate`` (measure the unit costs, then plan) and ``--plan`` (print, write nothing)."""
     from basis_bench.harness.costs import calibrate, load_costs, plan, print_plan
     from basis_bench.harness.evaluate import Paths
-    from basis_bench.harness.sweep import check_sweep
+    from basis_bench.harness.sweep import check_sweep, plan_sweep
 
     check_sweep(spec)
     if args.calibrate:
@@ -489,7 +490,8 @@ def _plan_or_calibrate(args, spec, sweep_dir: Path, console: Console) -> int:
         console.print(f"unit costs written to {escape(str(path))}")
     costs = load_costs(args.results)
     paths = Paths(sweep_dir, args.results)
-    print_plan(plan(spec, paths, costs, args.workers), spec, costs, console)
+    to_do = [cell for cell, _ in plan_sweep(spec, sweep_dir, check=False)[0]]
+    print_plan(plan(spec, paths, costs, args.workers, to_do=to_do), spec, costs, console)
     return 0
 
 

@@ -378,16 +378,12 @@ def _pretrain_cached(spec: SweepSpec, paths: Paths, agent: str, env_id: str, see
         return False
 
 
-def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=None) -> Plan:
-    """The plan of the cells of ``spec`` without a valid record under ``paths.sweep_dir`` (or
-    of ``to_do``, cells)."""
+def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, *, to_do) -> Plan:
+    """The plan of ``to_do``, the cells of ``spec`` to run under ``paths.sweep_dir`` (those
+    without a valid record: :func:`~basis_bench.harness.sweep.plan_sweep`)."""
     from basis_bench.demos import default_dataset_id
     from basis_bench.harness.data import demo_dataset_id, expert_description
 
-    if to_do is None:
-        from basis_bench.harness.sweep import plan_sweep
-
-        to_do = [c for c, _ in plan_sweep(spec, paths.sweep_dir, check=False)[0]]
     result = Plan(workers, share=cpu_share(workers))
     all_cells = spec.cells()
     for env_id in spec.envs:
@@ -489,7 +485,7 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, to_do=Non
         prepared.update(units)
         return [unit_s[u] for u in units]
 
-    # Each call's jobs start longest first (longest_first), as the sweep starts them.
+    # Each call's jobs start longest first, as the sweep starts them (sweep.longest_first).
     result.wall_s = _makespan(sorted(units_of(batches[0]), reverse=True), workers) if batches else 0
     for index, batch in enumerate(batches):
         group_s = [
@@ -543,24 +539,6 @@ def _nearest(measured: dict, agent: str, env_id: str, n: int) -> dict[str, float
     counts = [k[2] for k in measured if k[:2] == (agent, env_id)]
     best = min(counts, key=lambda c: abs(math.log(c) - math.log(n)))
     return measured[(agent, env_id, best)]
-
-
-def longest_first(jobs: list[list], planned: Plan | None) -> list[list]:
-    """The sweep's jobs (groups of cells, or one preparation unit) in the order to start them:
-    the longest planned first (it shortens the makespan: no long job starts last), ties and
-    everything without a plan in the given order."""
-    if planned is None:
-        return list(jobs)
-
-    def seconds(job: list) -> float:
-        return sum(
-            planned.units.get(item.cell_id, 0.0)
-            if not isinstance(item, Cell)
-            else sum(planned.cells.get(item.cell_id, {}).values())
-            for item in job
-        )
-
-    return sorted(jobs, key=seconds, reverse=True)
 
 
 def _makespan(seconds: list[float], workers: int) -> float:
@@ -642,6 +620,12 @@ def print_plan(result: Plan, spec: SweepSpec, costs: dict, console: Console) -> 
 
 
 # ---------------------------------------------------------------------- the time limit
+def plan_cells(spec: SweepSpec, paths: Paths, cells: list[Cell], workers: int = 1) -> Plan:
+    """The plan of ``cells`` under ``paths`` with its unit costs (:func:`load_costs`): what the
+    sweep orders its jobs by."""
+    return plan(spec, paths, load_costs(paths.root), workers, to_do=cells)
+
+
 def project_cells(spec: SweepSpec, paths: Paths, cells: list[Cell]) -> dict[str, float]:
     """Projected seconds of each of ``cells``: from the valid records of the same agent and env
     under the sweep (the longest cell without pre-training, plus the longest pre-training where
@@ -653,7 +637,7 @@ def project_cells(spec: SweepSpec, paths: Paths, cells: list[Cell]) -> dict[str,
         m[0] = max(m[0], timing.get("wall_s", 0.0) - timing.get("pretrain_s", 0.0))
         m[1] = max(m[1], pretrain)
         m[2] += 1
-    planned = plan(spec, paths, load_costs(paths.root), to_do=cells)
+    planned = plan_cells(spec, paths, cells)
     out = {}
     for cell in cells:
         phases = planned.cells.get(cell.cell_id, {})

@@ -69,7 +69,6 @@ from rich.markup import escape
 
 from basis_bench.harness.agents import resolve_agent
 from basis_bench.harness.backends import SweepAborted, check_backend, init_worker, run_groups
-from basis_bench.harness.costs import longest_first
 from basis_bench.harness.evaluate import Paths, run_cell
 from basis_bench.harness.preparation import Unit, preparation_units, run_units
 from basis_bench.harness.records import (
@@ -458,11 +457,14 @@ def run_sweep(
     progress: bool = True,
     time_limit_s: float | None = None,
     project=None,
+    planner=None,
 ) -> SweepResult:
     """Run the cells of ``spec`` that lack a valid record under ``sweep_dir`` (see the module
     docstring); ``time_limit_s``: stop before that many seconds (``result.timed_out``), no
     cell starting past the projections of ``project(spec, paths, cells) -> {cell id: seconds}``
-    (:func:`basis_bench.harness.costs.project_cells`; default: none but measured cells).
+    (:func:`basis_bench.harness.costs.project_cells`; default: none but measured cells);
+    ``planner(spec, paths, cells, workers)``: the cost plan by which each call's jobs start
+    longest first (:func:`basis_bench.harness.costs.plan_cells`; default: the sweep's order).
 
     Raises:
         SweepError: (or an ``AgentError``) bad input, before anything is written;
@@ -483,7 +485,8 @@ def run_sweep(
         deadline = time.time() + time_limit_s - min(STOP_MARGIN_S, 0.2 * time_limit_s)
     try:
         with _interrupt_on_signals(), _alarm_at(deadline), _sweep_lock(sweep_dir, console):
-            _run(run, spec, paths, backend, workers, address, progress, (deadline, project))
+            schedule = (deadline, project, planner)
+            _run(run, spec, paths, backend, workers, address, progress, schedule)
     except _TimeUp:
         run.result.timed_out = True
     except KeyboardInterrupt as interrupt:
@@ -495,7 +498,7 @@ def run_sweep(
     return run.result
 
 
-def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, progress, limit):
+def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, progress, schedule):
     console, sweep_dir = run.console, paths.sweep_dir
     to_do, done = plan_sweep(spec, sweep_dir, check=False)
     run.to_do = [c.cell_id for c, _ in to_do]
@@ -513,7 +516,7 @@ def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, pr
     if not to_do:
         return
     cells = [c for c, _ in to_do]
-    deadline, project = limit
+    deadline, project, planner = schedule
     projected = project(spec, paths, cells) if deadline is not None and project else {}
     limits = Limits(deadline, projected) if deadline is not None else None
 
@@ -532,7 +535,7 @@ def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, pr
         return units
 
     shown = console if progress else None
-    planned = _planned(spec, paths, workers, cells, warn)
+    planned = _planned(planner, spec, paths, workers, cells, warn)
     prepare(
         spec,
         paths,
@@ -575,14 +578,33 @@ def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, pr
                 run.display = None
 
 
-def _planned(spec: SweepSpec, paths: Paths, workers: int, cells: list[Cell], warn):
-    """The cost plan of ``cells`` (:func:`~basis_bench.harness.costs.plan`), which orders each
-    call's jobs longest first; None (jobs in the sweep's order), with a warning, where the unit
-    costs cannot be read."""
-    from basis_bench.harness.costs import load_costs, plan
+def longest_first(jobs: list[list], planned) -> list[list]:
+    """The sweep's jobs (groups of cells, or one preparation unit) in the order to start them:
+    the longest by the cost plan ``planned`` (:class:`~basis_bench.harness.costs.Plan`) first,
+    which shortens the makespan (no long job starts last; the plan models the same order);
+    ties, and everything without a plan, in the given order."""
+    if planned is None:
+        return list(jobs)
 
+    def seconds(job: list) -> float:
+        return sum(
+            planned.units.get(item.cell_id, 0.0)
+            if not isinstance(item, Cell)
+            else sum(planned.cells.get(item.cell_id, {}).values())
+            for item in job
+        )
+
+    return sorted(jobs, key=seconds, reverse=True)
+
+
+def _planned(planner, spec: SweepSpec, paths: Paths, workers: int, cells: list[Cell], warn):
+    """``planner``'s cost plan of ``cells``, which orders each call's jobs longest first; None
+    (the jobs in the sweep's order) without a planner, or, with a warning, where the unit costs
+    cannot be read."""
+    if planner is None:
+        return None
     try:
-        return plan(spec, paths, load_costs(paths.root), workers, to_do=cells)
+        return planner(spec, paths, cells, workers)
     except (RecordError, OSError) as error:
         warn(f"no cost plan ({error}): the jobs start in the sweep's order")
         return None
