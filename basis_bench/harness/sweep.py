@@ -39,9 +39,10 @@ that says so, and have no record, so the next run redoes them.
 **A time limit** (``time_limit_s``, measured from the start of :func:`run_sweep`) makes a run
 one sitting of a longer sweep. No cell starts once the time left is less than its projected
 duration (:class:`Limits`: the measured durations of finished cells of the same agent and env,
-else the cost plan of :mod:`basis_bench.harness.costs`, else nothing stops it); at the limit a
-SIGALRM, :data:`STOP_MARGIN_S` before it, stops the run as SIGTERM does (the running cells
-dropped, the pool's workers ended).
+else the cost plan of :mod:`basis_bench.harness.costs`, else nothing stops it), and the next
+batch is prepared only while the current one is projected to finish; at the limit a SIGALRM,
+:data:`STOP_MARGIN_S` before it, stops the run as SIGTERM does (the running cells dropped, the
+pool's workers ended).
 Either way the run returns a :class:`SweepResult` with ``timed_out`` set and ``left`` naming the
 cells without a record; the same command resumes.
 """
@@ -528,11 +529,17 @@ def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, pr
     prepared: set[Unit] = set()
 
     def units_of(batch: list[Cell]) -> list[Unit]:
-        if limits is not None and not any(limits.fits(c) for c in batch):
-            return []  # the sitting ends before it: leave its preparation to the next one
         units = [u for u in preparation_units(spec, batch) if u not in prepared]
         prepared.update(units)
         return units
+
+    def finishes(batch: list[Cell]) -> bool:
+        """Whether the sitting is projected to finish ``batch`` (no time limit: yes); if not,
+        it does not prepare the next batch, which it would not reach."""
+        if limits is None:
+            return True
+        need = sum(limits.projected.get(c.cell_id, 0.0) for c in batch) / workers
+        return time.time() + need < limits.deadline
 
     shown = console if progress else None
     planned = _planned(planner, spec, paths, workers, cells, warn)
@@ -551,9 +558,10 @@ def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, pr
     for index, batch in enumerate(batches):
         if limits is not None and not any(limits.fits(c) for c in batch):
             break  # no cell of it would start: the sitting ends here
-        # The next batch's preparation runs beside this batch's groups (units first: they
-        # are long), so no worker waits for the driver between batches.
-        ahead = units_of(batches[index + 1]) if index + 1 < len(batches) else []
+        # The next batch's preparation runs beside this batch's groups, so no worker waits
+        # for the driver between batches; every job starts longest first.
+        last = index + 1 == len(batches)
+        ahead = [] if last or not finishes(batch) else units_of(batches[index + 1])
         names = {u.cell_id for u in ahead}
         finished = result.total - len(run.left())
         with _Display(console, result.total, finished, progress) as display:
