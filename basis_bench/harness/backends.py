@@ -62,6 +62,7 @@ __all__ = [
     "STOP_GRACE_S",
     "SweepAborted",
     "check_backend",
+    "event_sender",
     "init_worker",
     "run_groups",
 ]
@@ -224,6 +225,21 @@ def init_worker() -> None:
     import torch
 
     torch.set_num_threads(1)
+
+
+def event_sender(events) -> Callable[..., None]:
+    """A job's ``emit(*event)``: puts the event on ``events`` (nothing without one), and says
+    nothing once the driver is gone (the job's process ends with it)."""
+
+    def emit(*item) -> None:
+        if events is None:
+            return
+        try:
+            events.put(item)
+        except (OSError, EOFError):
+            pass
+
+    return emit
 
 
 def _exit_on_sigterm(signum, frame) -> None:

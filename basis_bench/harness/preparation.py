@@ -24,9 +24,7 @@ from dataclasses import asdict, dataclass
 
 from basis_bench.harness.spec import Cell, SweepSpec
 
-__all__ = ["KINDS", "Unit", "preparation_units", "run_units"]
-
-KINDS = ("pretraining-demonstrations", "demonstrations", "reference")
+__all__ = ["Unit", "preparation_units", "run_units"]
 
 
 @dataclass(frozen=True)
@@ -109,18 +107,9 @@ def prepare_unit(unit: Unit, spec: SweepSpec, paths, report=None, warn=None) -> 
             report=report,
             warn=warn,
         )
-    elif unit.kind == "demonstrations":
+    else:  # a dataset: the run seed's, or mt-irl's shared one of a pre-training task
         data.ensure_dataset(
             unit.env_id, unit.task, unit.seed, unit.transitions, paths.datasets, workers=1
-        )
-    else:
-        data.load_or_collect(
-            unit.env_id,
-            unit.task,
-            unit.seed,
-            paths.datasets,
-            transitions=unit.transitions,
-            workers=1,
         )
 
 
@@ -129,21 +118,14 @@ def run_units(units: list[dict], spec_dict: dict, paths_dict: dict, events=None)
     when it ends, its result to the driver as a ``record`` event (``status`` ``ok``, or
     ``failed`` with ``error``, ``traceback`` and, for an ``OSError``, ``errno``, ``strerror``
     and ``filename``); returns the results too."""
-    from basis_bench.harness.backends import init_worker
+    from basis_bench.harness.backends import event_sender, init_worker
     from basis_bench.harness.evaluate import Paths
 
     init_worker()
     spec = SweepSpec.from_dict(spec_dict)
     paths = Paths(paths_dict["sweep_dir"], paths_dict["root"])
     results = []
-
-    def emit(*item) -> None:
-        if events is not None:
-            try:
-                events.put(item)
-            except (OSError, EOFError):  # the driver is gone (this process ends with it)
-                pass
-
+    emit = event_sender(events)
     for data in units:
         unit = Unit.from_dict(data)
         name = unit.cell_id

@@ -69,7 +69,13 @@ from rich.console import Console
 from rich.markup import escape
 
 from basis_bench.harness.agents import resolve_agent
-from basis_bench.harness.backends import SweepAborted, check_backend, init_worker, run_groups
+from basis_bench.harness.backends import (
+    SweepAborted,
+    check_backend,
+    event_sender,
+    init_worker,
+    run_groups,
+)
 from basis_bench.harness.evaluate import Paths, run_cell
 from basis_bench.harness.preparation import Unit, preparation_units, run_units
 from basis_bench.harness.records import (
@@ -259,16 +265,16 @@ def prepare(
     workers: int = 1,
     address: str | None = None,
     planned=None,
-) -> None:
+) -> list[Unit]:
     """The datasets and references that ``cells`` need (:mod:`~basis_bench.harness.preparation`),
     prepared on ``backend`` with ``workers`` like the cells, one unit per job (the longest of
     the cost plan ``planned`` first, where given); ``console`` shows the progress, ``warn(line)``
     is told of a corrupt reference that is rebuilt. The first unit that fails stops the
     preparation: :class:`SweepWriteError` for a write, else :class:`SweepAborted` (its
-    traceback printed on ``console``)."""
+    traceback printed on ``console``). Returns the units."""
     units = preparation_units(spec, cells)
     if not units:
-        return
+        return units
     with contextlib.ExitStack() as stack:
         display = None
         if console is not None:
@@ -285,6 +291,7 @@ def prepare(
             address=address,
             on_event=preparing.event,
         )
+    return units
 
 
 class _Preparing:
@@ -357,15 +364,7 @@ def run_group(
     spec = SweepSpec.from_dict(spec_dict)
     paths = Paths(paths_dict["sweep_dir"], paths_dict["root"])
     records = []
-
-    def emit(*item) -> None:
-        if events is None:
-            return
-        try:
-            events.put(item)
-        except (OSError, EOFError):  # the driver is gone (this process ends with it)
-            pass
-
+    emit = event_sender(events)
     for index, data in enumerate(cells):
         cell = Cell.from_dict(data)
         if limits is not None and not limits.fits(cell):
@@ -543,7 +542,7 @@ def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, pr
 
     shown = console if progress else None
     planned = _planned(planner, spec, paths, workers, cells, warn)
-    prepare(
+    first = prepare(
         spec,
         paths,
         batches[0],
@@ -554,14 +553,14 @@ def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, pr
         address=address,
         planned=planned,
     )
-    prepared.update(preparation_units(spec, batches[0]))
+    prepared.update(first)
     for index, batch in enumerate(batches):
         if limits is not None and not any(limits.fits(c) for c in batch):
             break  # no cell of it would start: the sitting ends here
         # The next batch's preparation runs beside this batch's groups, so no worker waits
         # for the driver between batches; every job starts longest first.
-        last = index + 1 == len(batches)
-        ahead = [] if last or not finishes(batch) else units_of(batches[index + 1])
+        goes_on = index + 1 < len(batches) and finishes(batch)
+        ahead = units_of(batches[index + 1]) if goes_on else []
         names = {u.cell_id for u in ahead}
         finished = result.total - len(run.left())
         with _Display(console, result.total, finished, progress) as display:
@@ -584,6 +583,8 @@ def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, pr
                 )
             finally:
                 run.display = None
+        if not goes_on:
+            break  # the last batch, or the sitting ends in it: the next one is not prepared
 
 
 def longest_first(jobs: list[list], planned) -> list[list]:
