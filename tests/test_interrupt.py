@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -118,3 +119,37 @@ def test_sigterm_to_an_in_process_sweep_stops_it(tmp_path):
     assert f"{len(kept)} of 8 cells have records" in line and len(kept) < 8
     assert not list(sweep.rglob("*.tmp"))
     assert all(read_record(p)["status"] == "ok" for p in kept)
+
+
+_SIGTERM_IN_A_FINALIZER = """
+import signal, sys, time, weakref
+from basis_bench.harness.backends import _worker_signals
+_worker_signals()
+class Thing:
+    pass
+thing = Thing()
+ref = weakref.ref(thing, lambda _: signal.raise_signal(signal.SIGTERM))
+try:
+    del thing  # the callback runs here: the SIGTERM's SystemExit cannot leave it
+    time.sleep(10)
+finally:
+    print("cleaned up", flush=True)
+"""
+
+
+def test_a_pool_worker_ends_on_a_sigterm_that_lands_in_a_finalizer():
+    """A SIGTERM handled inside a weakref callback cannot unwind the worker from there: it is
+    sent again once outside, so the worker still ends through its cleanups, without the
+    "Exception ignored ... Traceback" Python prints for an exception raised in a finalizer."""
+    start = time.perf_counter()
+    done = subprocess.run(
+        [sys.executable, "-c", _SIGTERM_IN_A_FINALIZER],
+        cwd=REPO,
+        env=dict(os.environ, PYTHONPATH=str(REPO)),
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert done.returncode == 128 + signal.SIGTERM, done.stdout + done.stderr
+    assert done.stdout.strip() == "cleaned up" and done.stderr == "", done.stderr
+    assert time.perf_counter() - start < 8  # not the 10 s sleep

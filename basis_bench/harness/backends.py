@@ -246,11 +246,30 @@ def _exit_on_sigterm(signum, frame) -> None:
     raise SystemExit(128 + signum)  # unwinds through the cleanups; exits without a traceback
 
 
+def _redeliver_sigterm(unraisable) -> None:
+    """A pool worker's ``sys.unraisablehook``. A SIGTERM whose handler ran inside a finalizer (a
+    weakref callback, a ``__del__``) raised a SystemExit that Python can only print and drop:
+    send the SIGTERM again in 10 ms, from a thread, so it lands outside the finalizer and ends
+    the worker through its cleanups. Any other unraisable exception is printed as usual."""
+    if not issubclass(unraisable.exc_type, SystemExit):
+        sys.__unraisablehook__(unraisable)
+        return
+    main = threading.main_thread().ident
+    threading.Timer(0.01, signal.pthread_kill, (main, signal.SIGTERM)).start()
+
+
+def _worker_signals() -> None:
+    """A pool worker ignores SIGINT (inherited already; the driver decides) and ends on SIGTERM
+    through its cleanups, even one that arrives inside a finalizer."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
+    sys.unraisablehook = _redeliver_sigterm
+
+
 def _pool_worker(parent_pid: int, job: Job, connection) -> None:
     """A pool process: run the groups the driver sends until it sends ``None`` or goes."""
     _end_with_parent(parent_pid)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # inherited already; the driver decides
-    signal.signal(signal.SIGTERM, _exit_on_sigterm)
+    _worker_signals()
     init_worker()
     events = _PipeQueue(connection)
     while True:
