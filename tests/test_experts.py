@@ -222,6 +222,27 @@ def test_experts_weights_refusals(capsys):
     assert "comma-separated numbers" in capsys.readouterr().err
 
 
+def test_experts_report_on_the_validation_task(capsys):
+    """``--task val``: the val expert against random and the pre-training experts on val's
+    reward, where the demonstrators' settings are checked (the test task is for scoring)."""
+    from basis_bench.experts.report import expert_report
+
+    args = ["experts", "--envs", "BasisFruit-v1", "--episodes", "2", "--workers", "1", "--json"]
+    assert main([*args, "--task", "val", "--no-cache"]) == 0
+    (report,) = json.loads(capsys.readouterr().out)
+    val = basis_bench.task_space("BasisFruit-v1").task("val")
+    assert report["task"] == val.to_dict()
+    assert report["rows"][0]["policy"].startswith("expert val ")
+    test = expert_report("BasisFruit-v1", episodes=2)
+    assert report["expert"]["returns"] != test["expert"]["returns"]  # another reward scored
+    assert main([*args, "--lookahead", "3"]) == 2  # Fruit's planner has no lookahead
+    assert "--lookahead" in capsys.readouterr().out
+    assert main([*args, "--task", "val", "--weights", "0.8,0.2,0"]) == 2
+    assert "--weights" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="lookahead"):
+        expert_report("BasisFruit-v1", episodes=1, lookahead=2)
+
+
 def test_experts_report_rows_are_cached_and_resumed(tmp_path, monkeypatch):
     from basis_bench.experts import report as report_module
 

@@ -1,11 +1,13 @@
 """The ``basis-bench experts`` commands::
 
-basis-bench experts [--envs ID,...] [--episodes 20] [--seed 0] [--workers N] [--json]
-                    [--cache DIR | --no-cache]
+basis-bench experts [--envs ID,...] [--task test|val] [--lookahead N] [--episodes 20] [--seed 0]
+                    [--workers N] [--json] [--cache DIR | --no-cache]
 basis-bench experts --envs BasisFruit-v1 --weights 0.8,0.2,0 [--weights 0.65,0.35,0] ...
 basis-bench experts train --env BasisHighway-v0 [--steps N] [--seed 0] [--run-dir DIR]
 
-The first prints each env's test-task report (:func:`~basis_bench.experts.report.expert_report`).
+The first prints each env's test-task report (:func:`~basis_bench.experts.report.expert_report`);
+``--task val`` the validation task's, where the demonstrators' settings are checked (``--lookahead``
+overrides the driving experts').
 With ``--weights``, it asks the question that chose Fruit's test task instead: does the expert of
 that weighting do anything the pre-training experts do not? (:func:`weighting_report`)
 """
@@ -37,6 +39,18 @@ def add_experts_commands(commands: argparse._SubParsersAction) -> None:
     )
     experts.add_argument(
         "--envs", type=_env_list, default=list(ENV_IDS), help="comma-separated env ids"
+    )
+    experts.add_argument(
+        "--task",
+        choices=("test", "val"),
+        default="test",
+        help="the task reported (test); val checks the demonstrators' settings",
+    )
+    experts.add_argument(
+        "--lookahead",
+        type=non_negative_int,
+        default=None,
+        help="every driving expert's lookahead, instead of its card's (5)",
     )
     experts.add_argument("--episodes", type=positive_int, default=20, help="per policy (20)")
     experts.add_argument("--seed", type=non_negative_int, default=0, help="evaluation seed (0)")
@@ -85,7 +99,23 @@ def cmd_experts(args: argparse.Namespace, console: Console) -> int:
     from basis_bench.experts.report import DEFAULT_CACHE, expert_report
 
     if args.weights:
+        if args.task != "test" or args.lookahead is not None:
+            console.print(
+                "[red]error:[/red] --weights scores a weighting with the test task's parameters "
+                "and the card's experts; valid: without --task and --lookahead"
+            )
+            return 2
         return cmd_weightings(args, console)
+    if args.lookahead is not None:
+        without = [e for e in args.envs if "lookahead" not in env_card(e).expert.settings]
+        if without:
+            console.print(
+                f"[red]error:[/red] --lookahead: {', '.join(without)} has no lookahead expert; "
+                "valid: driving envs only ("
+                + ", ".join(e for e in env_ids() if "lookahead" in env_card(e).expert.settings)
+                + ")"
+            )
+            return 2
     cache_dir = None if args.no_cache else (args.cache or DEFAULT_CACHE)
     reports = []
     for env_id in args.envs:
@@ -96,6 +126,8 @@ def cmd_experts(args: argparse.Namespace, console: Console) -> int:
                 seed=args.seed,
                 workers=args.workers,
                 cache_dir=cache_dir,
+                task=args.task,
+                lookahead=args.lookahead,
                 on_row=lambda row, env_id=env_id: status.update(
                     f"{env_id}: {row['policy']} {row['mean']:.2f}"
                 ),

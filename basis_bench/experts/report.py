@@ -5,6 +5,10 @@ mean true return (default demonstrator and greedy), a uniformly random policy's,
 pre-training-task expert's return *on the test reward*, the best of which is the bar a
 test-task expert must clear to show that the test task asks for behaviour of its own.
 
+The same report for the ``val`` task (``task="val"``) is where the demonstrators' own settings
+are checked (a driving expert's ``lookahead``, overridden by ``lookahead=``): the test task is
+for scoring only.
+
 Every policy is rolled out from the same evaluation seeds, so two policies' returns are paired
 episode by episode (same initial traffic or fruit layout). The expert *clearly* beats another
 policy when the 95% interval of the mean paired difference lies above zero.
@@ -41,7 +45,7 @@ DEFAULT_CACHE = Path(".cache") / "expert-report"
 
 @dataclass(frozen=True)
 class PolicyReturn:
-    """One policy's true returns on the test task, one per evaluation episode."""
+    """One policy's true returns on the reported task, one per evaluation episode."""
 
     policy: str
     returns: tuple[float, ...]
@@ -89,13 +93,19 @@ def expert_report(
     on_row=None,
     workers: int = 1,
     cache_dir: Path | None = None,
+    task: str = "test",
+    lookahead: int | None = None,
 ) -> dict:
-    """The rows of ``basis-bench experts`` for one env (``on_row(row)`` is called as each is
-    measured, for progress). With ``cache_dir``, rows measured before are read from there."""
+    """The rows of ``basis-bench experts`` for one env and ``task`` (``on_row(row)`` is called as
+    each is measured, for progress). With ``cache_dir``, rows measured before are read from
+    there. ``lookahead``: every expert's, instead of the card's (a driving expert only)."""
     space = task_space(env_id)
-    test = space.test[0]
+    test = space.task(task)
     temperature = default_temperature(env_id)
-    lookahead = expert_settings(env_id).get("lookahead", 0)
+    card_lookahead = expert_settings(env_id).get("lookahead")
+    if lookahead is not None and card_lookahead is None:
+        raise ValueError(f"lookahead: {env_id}'s expert has none (only a driving expert has)")
+    lookahead = (card_lookahead or 0) if lookahead is None else lookahead
     # (row name, expert task or None for random, temperature, lookahead)
     plan = [
         (f"expert {test.name} (T={temperature:g})", test, temperature, lookahead),
