@@ -195,3 +195,5 @@ def test_plateau_is_the_tail_mean_and_the_first_step_reaching_each_fraction():
     mean = np.array([0, 2, 5, 8, 9, 9.5, 10, 10, 10, 10], dtype=float)
     p = plateau(steps, mean)
     assert p["plateau"] == 10 and p["reached"] == {"0.9": 50, "0.95": 60}  # of the running mean
+    below = plateau(steps, mean - 12)  # a plateau at or below 0: no fraction of it is reached
+    assert below["plateau"] == -2 and below["reached"] == {"0.9": None, "0.95": None}

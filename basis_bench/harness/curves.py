@@ -359,12 +359,12 @@ def smooth(values, width: int = SMOOTHING) -> np.ndarray:
 def plateau(steps, mean, fractions=(0.9, 0.95)) -> dict:
     """The plateau of a mean curve (the mean of its last quarter, at least 2 points) and the
     first step at which the smoothed curve (:func:`smooth`) reaches each fraction of it
-    (``None``: never)."""
+    (``None``: never, or a plateau at or below 0, of which a fraction means nothing)."""
     mean = np.asarray(mean, dtype=float)
     level = float(mean[-max(2, len(mean) // 4) :].mean())
     reached, smoothed = {}, smooth(mean)
     for fraction in fractions:
-        hits = np.flatnonzero(smoothed >= fraction * level)
+        hits = np.flatnonzero(smoothed >= fraction * level) if level > 0 else []
         reached[f"{fraction:g}"] = int(steps[hits[0]]) if len(hits) else None
     return {"plateau": level, "reached": reached}
 
@@ -484,9 +484,13 @@ def _print_plateaus(data: dict, console) -> None:
     expert = np.mean(data["expert_returns"])
     for agent, p in data["plateaus"].items():
         seconds = sum(r["seconds"] for r in data["runs"][agent]) / len(data["runs"][agent])
+        reached = (
+            f"reaches 90 % at {p['reached']['0.9']} env steps, 95 % at {p['reached']['0.95']}"
+            if p["plateau"] > 0
+            else "no fraction of a plateau at or below 0"
+        )
         console.print(
-            f"{escape(agent)}: plateau {p['plateau']:.2f} (expert {expert:.2f}); reaches 90 % at "
-            f"{p['reached']['0.9']} env steps, 95 % at {p['reached']['0.95']}; "
+            f"{escape(agent)}: plateau {p['plateau']:.2f} (expert {expert:.2f}); {reached}; "
             f"{seconds:.0f} s per seed"
         )
 
