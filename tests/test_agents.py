@@ -68,21 +68,21 @@ DRIVING = ("BasisHighway-v0", "BasisRoundabout-v0")
 TINY = {
     FRUIT: {"num_envs": 16, "learning_starts": 64, "batch_size": 32, "irl_batch_size": 32},
     "BasisHighway-v0": {
-        "num_envs": 2,
+        "num_envs": 10,
         "learning_starts": 8,
         "batch_size": 8,
         "irl_batch_size": 8,
         "buffer_size": 100,
     },
     "BasisRoundabout-v0": {
-        "num_envs": 2,
+        "num_envs": 10,
         "learning_starts": 8,
         "batch_size": 8,
         "irl_batch_size": 8,
         "buffer_size": 100,
     },
 }
-TINY_PRETRAIN_STEPS = {FRUIT: 512, "BasisHighway-v0": 24, "BasisRoundabout-v0": 24}
+TINY_PRETRAIN_STEPS = {FRUIT: 512, "BasisHighway-v0": 30, "BasisRoundabout-v0": 30}
 
 
 @pytest.fixture(scope="module")
@@ -735,6 +735,21 @@ def test_collector_keeps_the_last_observation_of_truncated_episodes(env_id):
     for i, row in enumerate(last):
         assert not np.array_equal(buffer.next_obs[row], collector.obs[i])  # not the reset obs
         np.testing.assert_array_equal(buffer.obs[row], buffer.next_obs[row - num_envs])
+
+
+@pytest.mark.parametrize("name", ["basis", "basis-no-sf"])
+def test_pretraining_steps_an_env_of_every_task(name):
+    """Env i runs task i % K: with fewer envs than tasks some tasks would get no experience
+    (the driving defaults stepped 2 envs for 10 tasks until 2026-12-20), so that is refused."""
+    from basis_bench.envs import task_space
+
+    for env_id in (FRUIT, *DRIVING):
+        tasks = len(task_space(env_id).train)
+        assert make_agent(name, env_id, 0).config.num_envs >= tasks, env_id
+    env_id = "BasisRoundabout-v0"
+    agent = make_agent(name, env_id, 0, {**TINY[env_id], "num_envs": 2})
+    with pytest.raises(ValueError, match="num_envs = 2 .* tasks 2 to 9 would get no experience"):
+        agent.pretrain(make_pretraining_suite(env_id, TINY_PRETRAIN_STEPS[env_id], seed=0))
 
 
 def _task_returns(agent, envs_per_task: int = 6) -> float:

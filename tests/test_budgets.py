@@ -173,9 +173,25 @@ def test_a_record_shows_the_gradient_steps_used(tmp_path):
 
 
 # ====================================================================== learning curves
-def test_the_curves_command_writes_json_and_png_and_reads_back_a_plateau_fraction(tmp_path):
+def test_the_curves_command_writes_json_and_png_and_reads_back_a_plateau_fraction(
+    tmp_path, monkeypatch
+):
+    from basis_bench.harness import curves
+
+    written, write = [], curves.atomic_write_json
+    monkeypatch.setattr(
+        curves,
+        "atomic_write_json",
+        lambda path, d: (written.append((path, json.loads(json.dumps(d)))), write(path, d)),
+    )
     argv = ["curves", "--agents", "basis", "--steps", "640", "--every", "320", "--episodes", "1"]
     assert main([*argv, "--seeds", "0", "--out", str(tmp_path), "--quiet"]) == 0
+    # The run in progress was written after each evaluation, and removed once the run was in.
+    progress = [
+        d["in_progress"]["steps"] for path, d in written if path.name.endswith(".partial.json")
+    ]
+    assert progress == [[0], [0, 320], [0, 320, 640]]
+    assert not (tmp_path / f"{FRUIT}.partial.json").exists()
     data = json.loads((tmp_path / f"{FRUIT}.json").read_text())
     assert (tmp_path / f"{FRUIT}.png").stat().st_size > 1000
     (run,) = data["runs"]["basis"]

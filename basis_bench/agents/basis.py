@@ -222,7 +222,8 @@ class MultiTaskPretraining:
     """Algorithm 1's loop, shared by BASIS and ``basis-no-sf``, and what follows from it: the
     cache interface of the pre-trained network and the choice of the IRL task code.
 
-    The loop steps ``num_envs`` envs of the suite (env ``i`` on task ``i % K``), acting
+    The loop steps ``num_envs`` envs of the suite (env ``i`` on task ``i % K``, so ``num_envs``
+    must be at least ``K``: with fewer, tasks ``num_envs .. K-1`` would get no experience), acting
     epsilon-greedily on each env's ``Q_k``, stores every transition in one replay buffer and,
     after ``learning_starts`` env steps (at most half the budget), makes one update per
     ``env_steps_per_update`` env steps, until the budget is spent; every 250 updates (and at the
@@ -250,6 +251,13 @@ class MultiTaskPretraining:
         learning curves of ``basis-bench curves``)."""
         cfg = self.config
         check_suite(self, suite)
+        if cfg.num_envs < suite.num_tasks:
+            raise ValueError(
+                f"num_envs = {cfg.num_envs} for {self.env_id}'s {suite.num_tasks} pre-training "
+                f"tasks: env i runs task i % {suite.num_tasks}, so tasks {cfg.num_envs} to "
+                f"{suite.num_tasks - 1} would get no experience; valid: at least "
+                f"{suite.num_tasks}"
+            )
         net = self._build(suite.num_tasks)
         target = copy.deepcopy(net).requires_grad_(False)
         optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)

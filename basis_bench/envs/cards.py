@@ -10,12 +10,13 @@ from basis_bench.budgets import IRL_EARLY_STOPPING, Budgets
 from basis_bench.envs.card import EnvCard, ExpertCard, NetworkCard
 
 # Settings that every driving agent shares: the experts' discount over 20-30 step episodes and,
-# since the simulator rather than the network is the cost there, 2 parallel envs with one
-# update per 2 env steps, a smaller buffer and batch.
+# since the simulator rather than the network is the cost there, one update per 2 env steps, a
+# smaller buffer and batch. Pre-training steps one env per pre-training task (env i runs task
+# i % K; until 2026-12-20 it stepped 2 envs, so only tasks 0 and 1 were ever trained on).
 _DRIVING_AGENTS = {
     "basis": dict(
         gamma=0.9,
-        num_envs=2,
+        num_envs=10,
         env_steps_per_update=2,
         learning_starts=1_000,
         buffer_size=50_000,

@@ -6,7 +6,8 @@ runs each agent's pre-training (``MultiTaskPretraining``, BASIS's Algorithm 1 an
 ``basis-no-sf`` ablation's) and, every ``--every`` env steps, plays each pre-training task's
 greedy policy (``argmax_a Q_k(s, a)``) for ``--episodes`` episodes of the run seed's evaluation
 stream. It writes ``<out>/<env>.json`` (every curve, the experts' returns on the same episodes,
-the plateau of each agent) and ``<out>/<env>.png`` (the mean over seeds and tasks, each task's
+the plateau of each agent; ``<out>/<env>.partial.json`` holds the run in progress, after each
+evaluation) and ``<out>/<env>.png`` (the mean over seeds and tasks, each task's
 mean over seeds as a faint line, the experts' mean as a dashed line).
 
 ``basis-bench curves --phase irl --task val --agents bc,iql --demos 1000,10000 --steps 1000``
@@ -111,9 +112,18 @@ def _expert_returns(env_id: str, num_tasks: int, episodes: int, seed: int) -> li
     return out
 
 
-def run_curve(env_id: str, agent_name: str, steps: int, seed: int, every: int, episodes: int):
+def run_curve(
+    env_id: str,
+    agent_name: str,
+    steps: int,
+    seed: int,
+    every: int,
+    episodes: int,
+    on_checkpoint=None,
+):
     """One agent's pre-training on ``steps`` env steps, evaluated every ``every``: ``{"steps":
-    [...], "returns": [[task 0 mean, ...], ...], "seconds"}``."""
+    [...], "returns": [[task 0 mean, ...], ...], "seconds"}``. ``on_checkpoint(curve)``, if
+    given, gets the curve so far after each evaluation."""
     import torch
 
     from basis_bench.agents import get_agent_class, make_pretraining_suite
@@ -133,6 +143,8 @@ def run_curve(env_id: str, agent_name: str, steps: int, seed: int, every: int, e
         returns = greedy_returns(env_id, act, suite.num_tasks, episodes, seed)
         curve["steps"].append(int(done))
         curve["returns"].append(returns.mean(1).tolist())
+        if on_checkpoint is not None:
+            on_checkpoint(curve)
 
     start = time.perf_counter()
     agent.pretrain(suite, on_checkpoint=checkpoint, checkpoint_every=every)
@@ -532,16 +544,28 @@ def cmd_curves(args: argparse.Namespace, console) -> int:
         "expert_returns": _expert_returns(args.env, num_tasks, args.episodes, seeds[0]),
         "runs": {},
     }
+    args.out.mkdir(parents=True, exist_ok=True)
+    partial_path = args.out / f"{args.env}.partial.json"
     with progress_bar(unit="runs", enabled=not args.quiet, console=console) as bar:
         task = bar.add_task("pre-training curves", total=len(agents) * len(seeds))
         for agent in agents:
             for seed in seeds:
                 bar.update(task, description=f"{agent} seed {seed}")
-                run = run_curve(args.env, agent, args.steps, seed, args.every, args.episodes)
+
+                def partial(curve, agent=agent, seed=seed):  # a long run is not lost
+                    atomic_write_json(
+                        partial_path,
+                        {**data, "in_progress": {"agent": agent, "seed": seed, **curve}},
+                    )
+
+                run = run_curve(
+                    args.env, agent, args.steps, seed, args.every, args.episodes, partial
+                )
                 data["runs"].setdefault(agent, []).append({"seed": seed, **run})
                 data["plateaus"] = {a: plateau(*_mean_curve(r)) for a, r in data["runs"].items()}
                 json_path, png_path = _write(data, args.out)  # after every run: nothing lost
                 bar.advance(task)
+    partial_path.unlink(missing_ok=True)
     _print_plateaus(data, console)
     console.print(f"wrote {escape(str(json_path))}, {escape(str(png_path))}")
     return 0
