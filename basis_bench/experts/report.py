@@ -100,7 +100,7 @@ def expert_report(
     each is measured, for progress). With ``cache_dir``, rows measured before are read from
     there. ``lookahead``: every expert's, instead of the card's (a driving expert only)."""
     space = task_space(env_id)
-    test = space.task(task)
+    scored = space.task(task)  # the task reported on (its expert, every row's reward)
     temperature = default_temperature(env_id)
     card_lookahead = expert_settings(env_id).get("lookahead")
     if lookahead is not None and card_lookahead is None:
@@ -108,26 +108,26 @@ def expert_report(
     lookahead = (card_lookahead or 0) if lookahead is None else lookahead
     # (row name, expert task or None for random, temperature, lookahead)
     plan = [
-        (f"expert {test.name} (T={temperature:g})", test, temperature, lookahead),
-        (f"expert {test.name} (greedy)", test, None, lookahead),
+        (f"expert {scored.name} (T={temperature:g})", scored, temperature, lookahead),
+        (f"expert {scored.name} (greedy)", scored, None, lookahead),
         ("random", None, None, 0),
     ]
     if lookahead:  # what the lookahead adds to a driving DQN
-        plan.append((f"expert {test.name} (DQN alone, greedy)", test, None, 0))
+        plan.append((f"expert {scored.name} (DQN alone, greedy)", scored, None, 0))
     first_other = len(plan)
     plan += [(f"expert {t.name}", t, temperature, lookahead) for t in space.train]
     results, rows = [], []
-    for name, task, row_temperature, row_lookahead in plan:
-        key = _row_key(env_id, test, task, row_temperature, row_lookahead, episodes, seed)
+    for name, row_task, row_temperature, row_lookahead in plan:
+        key = _row_key(env_id, scored, row_task, row_temperature, row_lookahead, episodes, seed)
         result = _read_row(cache_dir, env_id, key)
         if result is None:
-            if task is None:
+            if row_task is None:
                 policy = random_policy(gym_action_count(env_id))
             else:
                 policy = load_expert(
-                    env_id, task, row_temperature, **_lookahead(env_id, row_lookahead)
+                    env_id, row_task, row_temperature, **_lookahead(env_id, row_lookahead)
                 )
-            result = evaluate(env_id, test, policy, episodes, seed, workers)
+            result = evaluate(env_id, scored, policy, episodes, seed, workers)
             _write_row(cache_dir, env_id, key, result)
         results.append(result)
         rows.append({**result.to_dict(), "policy": name})
@@ -138,7 +138,7 @@ def expert_report(
     versus_best = paired_difference(results[0], results[best])
     return {
         "env_id": env_id,
-        "task": test.to_dict(),
+        "task": scored.to_dict(),
         "rows": rows,
         "expert": rows[0],
         "random": rows[2],
