@@ -213,3 +213,44 @@ def test_plateau_is_the_tail_mean_and_the_first_step_reaching_each_fraction():
     assert p["plateau"] == 10 and p["reached"] == {"0.9": 50, "0.95": 60}  # of the running mean
     below = plateau(steps, mean - 12)  # a plateau at or below 0: no fraction of it is reached
     assert below["plateau"] == -2 and below["reached"] == {"0.9": None, "0.95": None}
+
+
+def test_merging_curves_of_two_seeds_keeps_every_run_and_averages_the_experts(tmp_path):
+    from basis_bench.harness.curves import _mean_curve
+
+    def curve_file(name, seed, agents, expert):
+        runs = {
+            a: [
+                {
+                    "seed": seed,
+                    "steps": [0, 10],
+                    "returns": [[seed, 0], [seed + 1, 1]],
+                    "seconds": 1,
+                }
+            ]
+            for a in agents
+        }
+        data = {"format": "basis-bench-curves/1", "env_id": FRUIT, "every": 10, "episodes": 1}
+        data.update(seeds=[seed], expert_returns=expert, runs=runs, steps={}, policy="greedy")
+        (tmp_path / name).write_text(json.dumps(data))
+        return str(tmp_path / name)
+
+    files = [
+        curve_file("a.json", 0, ["basis"], [2.0, 4.0]),
+        curve_file("b.json", 1, ["basis", "basis-no-sf"], [4.0, 8.0]),
+    ]
+    out = tmp_path / "merged"
+    argv = ["curves", "--env", FRUIT, "--merge", ",".join(files), "--out", str(out)]
+    assert main(argv) == 0
+    data = json.loads((out / f"{FRUIT}.json").read_text())
+    assert [r["seed"] for r in data["runs"]["basis"]] == [0, 1]
+    assert [r["seed"] for r in data["runs"]["basis-no-sf"]] == [1]
+    assert data["seeds"] == [0, 1] and data["expert_returns"] == [3.0, 6.0]
+    assert np.allclose(
+        _mean_curve(data["runs"]["basis"])[1], [0.25, 1.25]
+    )  # seeds: [0, 1] and [0.5, 1.5]
+    # Merging the merged file again counts each seed's experts once.
+    again = tmp_path / "again"
+    argv = ["curves", "--env", FRUIT, "--merge", f"{out / f'{FRUIT}.json'},{files[1]}"]
+    assert main([*argv, "--out", str(again)]) == 0
+    assert json.loads((again / f"{FRUIT}.json").read_text())["expert_returns"] == [3.0, 6.0]

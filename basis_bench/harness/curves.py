@@ -464,23 +464,32 @@ def _write(data: dict, out: Path) -> tuple[Path, Path]:
 
 
 def _merge(args: argparse.Namespace, console) -> int:
-    """``--merge``: one file of the runs of several (one agent's runs from the last file that
-    has them), written and printed as a run would be."""
+    """``--merge``: one file of the runs of several, written and printed as a run would be.
+
+    Runs are kept by (agent, seed), the last file's where two files hold the same; the experts'
+    returns are the mean over the files' distinct seeds (each file's experts play its first
+    seed's episodes), as the curves are the mean over seeds."""
     from rich.markup import escape
 
     from basis_bench.harness.spec import parse_list
 
     files = [json.loads(Path(f).read_text()) for f in parse_list(args.merge)]
-    keys = {(f["env_id"], f["every"], f["episodes"], f["seeds"][0]) for f in files}
+    keys = {(f["env_id"], f["every"], f["episodes"]) for f in files}
     if len(keys) != 1 or files[0]["env_id"] != args.env:
         console.print(
-            "[red]error:[/red] --merge: curves of --env with the same --every, --episodes and "
-            "first seed"
+            "[red]error:[/red] --merge: curves of --env with the same --every and --episodes"
         )
         return 2
-    data = {**files[0], "runs": {}}
+    runs: dict[str, dict[int, dict]] = {}
+    experts = {}
     for f in files:
-        data["runs"].update(f["runs"])
+        by_seed = f.get("expert_returns_by_seed") or {str(f["seeds"][0]): f["expert_returns"]}
+        experts.update(by_seed)
+        for agent, agent_runs in f["runs"].items():
+            runs.setdefault(agent, {}).update({r["seed"]: r for r in agent_runs})
+    data = {**files[0], "runs": {a: [r[s] for s in sorted(r)] for a, r in runs.items()}}
+    data["expert_returns"] = np.mean(list(experts.values()), axis=0).tolist()
+    data["expert_returns_by_seed"] = dict(sorted(experts.items(), key=lambda kv: int(kv[0])))
     data["steps"] = {a: max(r["steps"][-1] for r in runs) for a, runs in data["runs"].items()}
     data["seeds"] = sorted({r["seed"] for runs in data["runs"].values() for r in runs})
     data["plateaus"] = {a: plateau(*_mean_curve(r)) for a, r in data["runs"].items()}
