@@ -254,3 +254,27 @@ def test_merging_curves_of_two_seeds_keeps_every_run_and_averages_the_experts(tm
     argv = ["curves", "--env", FRUIT, "--merge", f"{out / f'{FRUIT}.json'},{files[1]}"]
     assert main([*argv, "--out", str(again)]) == 0
     assert json.loads((again / f"{FRUIT}.json").read_text())["expert_returns"] == [3.0, 6.0]
+
+
+def test_curves_set_overrides_the_agents_config_and_records_it(tmp_path, monkeypatch, capsys):
+    from basis_bench.harness import curves
+
+    seen = []
+
+    def fake_run(env_id, agent, steps, seed, every, episodes, on_checkpoint=None, config=None):
+        seen.append((agent, config))
+        return {"steps": [0, steps], "returns": [[0.0] * 3, [1.0] * 3], "seconds": 0.0}
+
+    monkeypatch.setattr(curves, "run_curve", fake_run)
+    monkeypatch.setattr(curves, "_expert_returns", lambda *a: [1.0, 1.0, 1.0])
+    argv = ["curves", "--agents", "basis", "--steps", "10", "--every", "5", "--quiet"]
+    argv += ["--set", "learning_rate=0.00025", "--set", "act_greedy=true", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    assert seen == [("basis", {"learning_rate": 0.00025, "act_greedy": True})]
+    data = json.loads((tmp_path / f"{FRUIT}.json").read_text())
+    assert data["config_overrides"] == {"learning_rate": 0.00025, "act_greedy": True}
+    for bad in ("no_such_field=1", "learning_rate"):
+        assert main(["curves", "--agents", "basis", "--set", bad, "--out", str(tmp_path)]) == 2
+        err = capsys.readouterr().out
+        assert "--set" in err and "Traceback" not in err
+    assert len(seen) == 1  # refused before any work

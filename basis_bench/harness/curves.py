@@ -8,7 +8,9 @@ greedy policy (``argmax_a Q_k(s, a)``) for ``--episodes`` episodes of the run se
 stream. It writes ``<out>/<env>.json`` (every curve, the experts' returns on the same episodes,
 the plateau of each agent; ``<out>/<env>.partial.json`` holds the run in progress, after each
 evaluation) and ``<out>/<env>.png`` (the mean over seeds and tasks, each task's
-mean over seeds as a faint line, the experts' mean as a dashed line).
+mean over seeds as a faint line, the experts' mean as a dashed line). ``--set NAME=VALUE``
+overrides a field of the agents' config (recorded as ``config_overrides``): how a setting is
+measured before it goes on an env card.
 
 ``basis-bench curves --phase irl --task val --agents bc,iql --demos 1000,10000 --steps 1000``
 is the measurement behind the IRL early-stopping rule: each agent fits the ``val`` task's
@@ -120,16 +122,18 @@ def run_curve(
     every: int,
     episodes: int,
     on_checkpoint=None,
+    config: dict | None = None,
 ):
     """One agent's pre-training on ``steps`` env steps, evaluated every ``every``: ``{"steps":
     [...], "returns": [[task 0 mean, ...], ...], "seconds"}``. ``on_checkpoint(curve)``, if
-    given, gets the curve so far after each evaluation."""
+    given, gets the curve so far after each evaluation; ``config``: overrides of the agent's
+    config (its env card's defaults otherwise)."""
     import torch
 
     from basis_bench.agents import get_agent_class, make_pretraining_suite
     from basis_bench.agents.networks import observation_tensor
 
-    agent = get_agent_class(agent_name)(env_id, seed)
+    agent = get_agent_class(agent_name)(env_id, seed, config)
     suite = make_pretraining_suite(env_id, steps, seed)
     curve = {"steps": [], "returns": []}
     codes = torch.eye(suite.num_tasks)
@@ -474,10 +478,13 @@ def _merge(args: argparse.Namespace, console) -> int:
     from basis_bench.harness.spec import parse_list
 
     files = [json.loads(Path(f).read_text()) for f in parse_list(args.merge)]
-    keys = {(f["env_id"], f["every"], f["episodes"]) for f in files}
+    keys = {
+        (f["env_id"], f["every"], f["episodes"], json.dumps(f.get("config_overrides", {})))
+        for f in files
+    }
     if len(keys) != 1 or files[0]["env_id"] != args.env:
         console.print(
-            "[red]error:[/red] --merge: curves of --env with the same --every and --episodes"
+            "[red]error:[/red] --merge: curves of --env with the same --every, --episodes and --set"
         )
         return 2
     runs: dict[str, dict[int, dict]] = {}
@@ -541,6 +548,10 @@ def cmd_curves(args: argparse.Namespace, console) -> int:
             "integers; --steps and --every positive"
         )
         return 2
+    overrides = _config_overrides(args.set, agents, args.env)
+    if isinstance(overrides, str):
+        console.print(f"[red]error:[/red] {escape(overrides)}")
+        return 2
     num_tasks = len(task_space(args.env).train)
     data = {
         "format": CURVE_FORMAT,
@@ -553,6 +564,8 @@ def cmd_curves(args: argparse.Namespace, console) -> int:
         "expert_returns": _expert_returns(args.env, num_tasks, args.episodes, seeds[0]),
         "runs": {},
     }
+    if overrides:
+        data["config_overrides"] = overrides
     args.out.mkdir(parents=True, exist_ok=True)
     partial_path = args.out / f"{args.env}.partial.json"
     with progress_bar(unit="runs", enabled=not args.quiet, console=console) as bar:
@@ -568,7 +581,7 @@ def cmd_curves(args: argparse.Namespace, console) -> int:
                     )
 
                 run = run_curve(
-                    args.env, agent, args.steps, seed, args.every, args.episodes, partial
+                    args.env, agent, args.steps, seed, args.every, args.episodes, partial, overrides
                 )
                 data["runs"].setdefault(agent, []).append({"seed": seed, **run})
                 data["plateaus"] = {a: plateau(*_mean_curve(r)) for a, r in data["runs"].items()}
@@ -578,6 +591,28 @@ def cmd_curves(args: argparse.Namespace, console) -> int:
     _print_plateaus(data, console)
     console.print(f"wrote {escape(str(json_path))}, {escape(str(png_path))}")
     return 0
+
+
+def _config_overrides(pairs: list[str] | None, agents: list[str], env_id: str) -> dict | str:
+    """``--set NAME=VALUE`` as config overrides (a value is read as JSON where it parses, else
+    kept as a string), checked against every agent's config; an error line where one fails."""
+    from basis_bench.agents import get_agent_class
+
+    overrides = {}
+    for pair in pairs or []:
+        name, sep, value = pair.partition("=")
+        if not sep or not name:
+            return f"--set {pair!r}: expected NAME=VALUE, e.g. --set learning_rate=0.00025"
+        try:
+            overrides[name] = json.loads(value)
+        except json.JSONDecodeError:
+            overrides[name] = value
+    for agent in agents:
+        try:
+            get_agent_class(agent).config_class.for_env(env_id, **overrides)
+        except (TypeError, ValueError) as error:
+            return f"--set for {agent}: {error}"
+    return overrides
 
 
 def add_curves_command(commands: argparse._SubParsersAction) -> None:
@@ -617,6 +652,13 @@ def add_curves_command(commands: argparse._SubParsersAction) -> None:
     )
     curves.add_argument(
         "--replay", help="--phase irl: comma-separated JSON files of earlier runs, replayed only"
+    )
+    curves.add_argument(
+        "--set",
+        action="append",
+        metavar="NAME=VALUE",
+        help="--phase pretrain: override a field of the agents' config (repeatable; the file "
+        "records it as config_overrides), to measure a setting before it goes on a card",
     )
     curves.add_argument("--quiet", action="store_true", help="no progress display")
     curves.set_defaults(run=cmd_curves)
