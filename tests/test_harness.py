@@ -469,6 +469,28 @@ def test_a_cached_dataset_of_another_expert_is_collected_again(tmp_path, monkeyp
     assert describe_dataset(dataset_id, root=tmp_path)["expert"]["sha256"] == "new"  # recollected
 
 
+def test_a_record_of_another_agent_config_is_stale(tmp_path, monkeypatch):
+    """An env card's agent defaults are not in a cell's settings; a record made with other
+    defaults than today's is redone all the same (its stored config differs)."""
+    import dataclasses
+
+    from basis_bench.agents.baselines.bc import BCConfig
+    from basis_bench.harness.sweep import plan_sweep
+
+    sweep_spec = tiny_spec(["bc"], demos=(20,))
+    sweep = tmp_path / "sweep"
+    run_sweep(sweep_spec, sweep, console=Console(quiet=True), progress=False)
+    assert plan_sweep(sweep_spec, sweep, check=False)[0] == []
+    for_env = BCConfig.for_env.__func__
+
+    def other_defaults(cls, env_id, **overrides):
+        config = for_env(cls, env_id, **overrides)
+        return dataclasses.replace(config, learning_rate=config.learning_rate / 2)
+
+    monkeypatch.setattr(BCConfig, "for_env", classmethod(other_defaults))
+    assert [reason for _, reason in plan_sweep(sweep_spec, sweep, check=False)[0]] == ["stale"]
+
+
 def test_records_and_datasets_of_another_task_definition_are_redone(
     tmp_path, agent_file, monkeypatch
 ):

@@ -7,8 +7,8 @@
    :func:`~basis_bench.harness.backends.check_backend`), and a folder that already holds a sweep
    holds *this* sweep (its ``manifest.json``);
 2. writes the **manifest** (spec and cell ids) and sorts the cells: a cell whose record reads,
-   follows the schema, has status ``ok`` and the same settings is done; a missing, corrupted,
-   invalid, stale or failed record is redone;
+   follows the schema, has status ``ok``, the same settings and the same agent config is done;
+   a missing, corrupted, invalid, stale or failed record is redone;
 3. **prepares** datasets and references (see :mod:`basis_bench.harness.preparation`) for the
    cells to do of the first batch of seeds (:func:`~basis_bench.harness.spec.seed_batches`), on
    the workers, then
@@ -207,10 +207,29 @@ def check_sweep(spec: SweepSpec) -> None:
     check_experts(spec.envs)
 
 
+def _agent_config(spec: SweepSpec, cell: Cell, cache: dict) -> dict | None:
+    """The config a cell's agent would run with today (its env card's defaults and the spec's
+    overrides), as a record stores it; ``None`` for an agent without a ``config_class``. A
+    record of another config is stale: the card's defaults are not part of the settings."""
+    import json
+
+    key = (cell.agent, cell.env_id)
+    if key not in cache:
+        config_class = getattr(resolve_agent(cell.agent), "config_class", None)
+        config = None
+        if config_class is not None:
+            overrides = spec.agent_configs.get(cell.agent, {})
+            config = json.loads(
+                json.dumps(config_class.for_env(cell.env_id, **overrides).to_dict())
+            )
+        cache[key] = config
+    return cache[key]
+
+
 def plan_sweep(spec: SweepSpec, sweep_dir: Path, *, check: bool = True) -> tuple[list, list]:
     """Check the spec and sort its cells into ``(to_do, done)``; ``to_do`` holds
-    ``(cell, reason)`` with reason ``missing``, ``corrupted``, ``older format``, ``stale`` or
-    ``failed``."""
+    ``(cell, reason)`` with reason ``missing``, ``corrupted``, ``older format``, ``stale`` (other
+    settings, or another agent config: :func:`_agent_config`) or ``failed``."""
     if check:
         check_sweep(spec)
     manifest_path = sweep_dir / "manifest.json"
@@ -232,6 +251,7 @@ def plan_sweep(spec: SweepSpec, sweep_dir: Path, *, check: bool = True) -> tuple
                 "give another --results folder or remove it"
             )
     to_do, done = [], []
+    configs: dict = {}
     for cell in spec.cells():
         path = record_path(sweep_dir, cell)
         if not path.exists():
@@ -245,7 +265,9 @@ def plan_sweep(spec: SweepSpec, sweep_dir: Path, *, check: bool = True) -> tuple
         except RecordError:
             to_do.append((cell, "corrupted"))
             continue
-        if record["settings_sha256"] != settings_sha256(cell, spec.cell_settings(cell)):
+        if record["settings_sha256"] != settings_sha256(cell, spec.cell_settings(cell)) or (
+            record["agent"].get("config") != _agent_config(spec, cell, configs)
+        ):
             to_do.append((cell, "stale"))
         elif record["status"] != "ok":
             to_do.append((cell, "failed"))
