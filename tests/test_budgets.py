@@ -196,6 +196,7 @@ def test_the_curves_command_writes_json_and_png_and_reads_back_a_plateau_fractio
     assert (tmp_path / f"{FRUIT}.png").stat().st_size > 1000
     (run,) = data["runs"]["basis"]
     assert run["steps"] == [0, 320, 640] and len(run["returns"][0]) == 3  # 3 pre-training tasks
+    assert run["config"]["num_envs"] == 32 and "config_overrides" not in run
     assert len(data["expert_returns"]) == 3 and set(data["plateaus"]["basis"]["reached"]) == {
         "0.9",
         "0.95",
@@ -263,7 +264,8 @@ def test_curves_set_overrides_the_agents_config_and_records_it(tmp_path, monkeyp
 
     def fake_run(env_id, agent, steps, seed, every, episodes, on_checkpoint=None, config=None):
         seen.append((agent, config))
-        return {"steps": [0, steps], "returns": [[0.0] * 3, [1.0] * 3], "seconds": 0.0}
+        curve = {"steps": [0, steps], "returns": [[0.0] * 3, [1.0] * 3], "seconds": 0.0}
+        return {**curve, "config_overrides": config}
 
     monkeypatch.setattr(curves, "run_curve", fake_run)
     monkeypatch.setattr(curves, "_expert_returns", lambda *a: [1.0, 1.0, 1.0])
@@ -272,7 +274,8 @@ def test_curves_set_overrides_the_agents_config_and_records_it(tmp_path, monkeyp
     assert main(argv) == 0
     assert seen == [("basis", {"learning_rate": 0.00025, "act_greedy": True})]
     data = json.loads((tmp_path / f"{FRUIT}.json").read_text())
-    assert data["config_overrides"] == {"learning_rate": 0.00025, "act_greedy": True}
+    (run,) = data["runs"]["basis"]
+    assert run["config_overrides"] == {"learning_rate": 0.00025, "act_greedy": True}
     for bad in ("no_such_field=1", "learning_rate"):
         assert main(["curves", "--agents", "basis", "--set", bad, "--out", str(tmp_path)]) == 2
         err = capsys.readouterr().out

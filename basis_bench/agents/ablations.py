@@ -58,8 +58,10 @@ __all__ = ["BasisNoPretrainAgent", "BasisNoSFAgent", "NoSFConfig", "QNet"]
 @dataclass(frozen=True)
 class NoSFConfig(AgentConfig):
     """``basis-no-sf`` hyperparameters: BASIS's (:class:`~basis_bench.agents.basis.BasisConfig`)
-    wherever they apply, with the same per-env defaults, so that the ablation changes only the
-    successor features."""
+    wherever they apply, so that the ablation changes only the successor features, except the
+    rates chosen for each agent on its own measurements (the IRL rate on Fruit's val, the
+    pre-training rate on the driving cards: docs/decisions.md). The cards give its per-env
+    defaults under its own key."""
 
     fruit_encoding: str = BasisConfig.fruit_encoding
     fruit_view: int = BasisConfig.fruit_view
@@ -84,7 +86,7 @@ class NoSFConfig(AgentConfig):
     irl_task_code: str = BasisConfig.irl_task_code
     act_greedy: bool = BasisConfig.act_greedy
 
-    DEFAULTS_KEY: ClassVar[str] = "basis"  # per-env defaults: the env cards' agent_defaults
+    DEFAULTS_KEY: ClassVar[str] = "basis-no-sf"  # per-env defaults: the env cards' agent_defaults
 
 
 class BasisNoSFAgent(MultiTaskPretraining, Agent):

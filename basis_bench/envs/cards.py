@@ -13,15 +13,17 @@ from basis_bench.envs.card import EnvCard, ExpertCard, NetworkCard
 # since the simulator rather than the network is the cost there, one update per 2 env steps, a
 # smaller buffer and batch. Pre-training steps one env per pre-training task (env i runs task
 # i % K; until 2026-12-20 it stepped 2 envs, so only tasks 0 and 1 were ever trained on).
+_DRIVING_PRETRAINING = dict(
+    gamma=0.9,
+    num_envs=10,
+    env_steps_per_update=2,
+    learning_starts=1_000,
+    buffer_size=50_000,
+    batch_size=128,
+)
 _DRIVING_AGENTS = {
-    "basis": dict(
-        gamma=0.9,
-        num_envs=10,
-        env_steps_per_update=2,
-        learning_starts=1_000,
-        buffer_size=50_000,
-        batch_size=128,
-    ),
+    "basis": _DRIVING_PRETRAINING,
+    "basis-no-sf": _DRIVING_PRETRAINING,
     "iq-learn": dict(gamma=0.9, num_envs=2, random_steps=100),
     "iql": dict(gamma=0.9),
     "mt-irl": dict(gamma=0.9, pretrain_batch_size=128),

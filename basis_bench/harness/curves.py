@@ -9,8 +9,8 @@ stream. It writes ``<out>/<env>.json`` (every curve, the experts' returns on the
 the plateau of each agent; ``<out>/<env>.partial.json`` holds the run in progress, after each
 evaluation) and ``<out>/<env>.png`` (the mean over seeds and tasks, each task's
 mean over seeds as a faint line, the experts' mean as a dashed line). ``--set NAME=VALUE``
-overrides a field of the agents' config (recorded as ``config_overrides``): how a setting is
-measured before it goes on an env card.
+overrides a field of the agents' config (each run records its config, and the overrides as
+``config_overrides``): how a setting is measured before it goes on an env card.
 
 ``basis-bench curves --phase irl --task val --agents bc,iql --demos 1000,10000 --steps 1000``
 is the measurement behind the IRL early-stopping rule: each agent fits the ``val`` task's
@@ -125,9 +125,9 @@ def run_curve(
     config: dict | None = None,
 ):
     """One agent's pre-training on ``steps`` env steps, evaluated every ``every``: ``{"steps":
-    [...], "returns": [[task 0 mean, ...], ...], "seconds"}``. ``on_checkpoint(curve)``, if
-    given, gets the curve so far after each evaluation; ``config``: overrides of the agent's
-    config (its env card's defaults otherwise)."""
+    [...], "returns": [[task 0 mean, ...], ...], "seconds", "config"}`` (the agent's config;
+    ``config_overrides`` too where ``config`` overrode its env card's defaults).
+    ``on_checkpoint(curve)``, if given, gets the curve so far after each evaluation."""
     import torch
 
     from basis_bench.agents import get_agent_class, make_pretraining_suite
@@ -153,6 +153,9 @@ def run_curve(
     start = time.perf_counter()
     agent.pretrain(suite, on_checkpoint=checkpoint, checkpoint_every=every)
     curve["seconds"] = time.perf_counter() - start
+    curve["config"] = agent.config.to_dict()
+    if config:
+        curve["config_overrides"] = dict(config)
     return curve
 
 
@@ -478,13 +481,10 @@ def _merge(args: argparse.Namespace, console) -> int:
     from basis_bench.harness.spec import parse_list
 
     files = [json.loads(Path(f).read_text()) for f in parse_list(args.merge)]
-    keys = {
-        (f["env_id"], f["every"], f["episodes"], json.dumps(f.get("config_overrides", {})))
-        for f in files
-    }
+    keys = {(f["env_id"], f["every"], f["episodes"]) for f in files}
     if len(keys) != 1 or files[0]["env_id"] != args.env:
         console.print(
-            "[red]error:[/red] --merge: curves of --env with the same --every, --episodes and --set"
+            "[red]error:[/red] --merge: curves of --env with the same --every and --episodes"
         )
         return 2
     runs: dict[str, dict[int, dict]] = {}
@@ -564,8 +564,6 @@ def cmd_curves(args: argparse.Namespace, console) -> int:
         "expert_returns": _expert_returns(args.env, num_tasks, args.episodes, seeds[0]),
         "runs": {},
     }
-    if overrides:
-        data["config_overrides"] = overrides
     args.out.mkdir(parents=True, exist_ok=True)
     partial_path = args.out / f"{args.env}.partial.json"
     with progress_bar(unit="runs", enabled=not args.quiet, console=console) as bar:
@@ -657,7 +655,7 @@ def add_curves_command(commands: argparse._SubParsersAction) -> None:
         "--set",
         action="append",
         metavar="NAME=VALUE",
-        help="--phase pretrain: override a field of the agents' config (repeatable; the file "
+        help="--phase pretrain: override a field of the agents' config (repeatable; each run "
         "records it as config_overrides), to measure a setting before it goes on a card",
     )
     curves.add_argument("--quiet", action="store_true", help="no progress display")
