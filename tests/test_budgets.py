@@ -255,6 +255,21 @@ def test_merging_curves_of_two_seeds_keeps_every_run_and_averages_the_experts(tm
     argv = ["curves", "--env", FRUIT, "--merge", f"{out / f'{FRUIT}.json'},{files[1]}"]
     assert main([*argv, "--out", str(again)]) == 0
     assert json.loads((again / f"{FRUIT}.json").read_text())["expert_returns"] == [3.0, 6.0]
+    # --label-by: one curve per value of a config field.
+    for name, rate in (("a.json", 1e-4), ("b.json", 5e-4)):
+        data = json.loads((tmp_path / name).read_text())
+        for run in data["runs"]["basis"]:
+            run["config"] = {"learning_rate": rate}
+        (tmp_path / name).write_text(json.dumps(data))
+    grid = tmp_path / "grid"
+    argv = ["curves", "--env", FRUIT, "--merge", ",".join(files), "--label-by", "learning_rate"]
+    assert main([*argv, "--out", str(grid)]) == 0
+    labels = set(json.loads((grid / f"{FRUIT}.json").read_text())["runs"])
+    assert labels == {
+        "basis learning_rate=0.0001",
+        "basis learning_rate=0.0005",
+        "basis-no-sf learning_rate=None",
+    }
 
 
 def test_curves_set_overrides_the_agents_config_and_records_it(tmp_path, monkeypatch, capsys):

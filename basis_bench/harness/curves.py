@@ -439,12 +439,13 @@ def plot_curves(data: dict, path: Path) -> None:
     from matplotlib import pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4.2))
+    few = len(data["runs"]) <= 2  # each task's line only where it can still be read
     for i, (agent, runs) in enumerate(data["runs"].items()):
         color = f"C{i}"
         n = min(len(r["steps"]) for r in runs)
         steps = np.asarray(runs[0]["steps"][:n])
         per_task = np.mean([np.asarray(r["returns"][:n]) for r in runs], axis=0)  # (n, K)
-        for k in range(per_task.shape[1]):
+        for k in range(per_task.shape[1] if few else 0):
             ax.plot(steps, per_task[:, k], color=color, alpha=0.25, lw=0.8)
         level = data["plateaus"][agent]["plateau"]
         ax.plot(steps, per_task.mean(1), color=color, lw=2, label=f"{agent} (plateau {level:.1f})")
@@ -454,7 +455,8 @@ def plot_curves(data: dict, path: Path) -> None:
     ax.set_xlabel("pre-training env steps")
     ax.set_ylabel("greedy return on the pre-training tasks")
     seeds = ", ".join(map(str, data["seeds"]))
-    ax.set_title(f"{data['env_id']}: pre-training curves (seeds {seeds}; faint: each task)")
+    faint = "; faint: each task" if few else ""
+    ax.set_title(f"{data['env_id']}: pre-training curves (seeds {seeds}{faint})")
     ax.legend(loc="lower right", fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -475,7 +477,8 @@ def _merge(args: argparse.Namespace, console) -> int:
 
     Runs are kept by (agent, seed), the last file's where two files hold the same; the experts'
     returns are the mean over the files' distinct seeds (each file's experts play its first
-    seed's episodes), as the curves are the mean over seeds."""
+    seed's episodes), as the curves are the mean over seeds. ``--label-by FIELD`` keeps one
+    curve per agent and value of that config field (a grid of settings in one plot)."""
     from rich.markup import escape
 
     from basis_bench.harness.spec import parse_list
@@ -493,7 +496,11 @@ def _merge(args: argparse.Namespace, console) -> int:
         by_seed = f.get("expert_returns_by_seed") or {str(f["seeds"][0]): f["expert_returns"]}
         experts.update(by_seed)
         for agent, agent_runs in f["runs"].items():
-            runs.setdefault(agent, {}).update({r["seed"]: r for r in agent_runs})
+            for run in agent_runs:
+                label = agent
+                if args.label_by:  # one curve per value of the field
+                    label = f"{agent} {args.label_by}={run.get('config', {}).get(args.label_by)}"
+                runs.setdefault(label, {})[run["seed"]] = run
     data = {**files[0], "runs": {a: [r[s] for s in sorted(r)] for a, r in runs.items()}}
     data["expert_returns"] = np.mean(list(experts.values()), axis=0).tolist()
     data["expert_returns_by_seed"] = dict(sorted(experts.items(), key=lambda kv: int(kv[0])))
@@ -511,15 +518,15 @@ def _print_plateaus(data: dict, console) -> None:
 
     expert = np.mean(data["expert_returns"])
     for agent, p in data["plateaus"].items():
-        seconds = sum(r["seconds"] for r in data["runs"][agent]) / len(data["runs"][agent])
+        seconds = [r.get("seconds") for r in data["runs"][agent]]
+        cost = "" if None in seconds else f"; {np.mean(seconds):.0f} s per seed"  # None: stopped
         reached = (
             f"reaches 90 % at {p['reached']['0.9']} env steps, 95 % at {p['reached']['0.95']}"
             if p["plateau"] > 0
             else "no fraction of a plateau at or below 0"
         )
         console.print(
-            f"{escape(agent)}: plateau {p['plateau']:.2f} (expert {expert:.2f}); {reached}; "
-            f"{seconds:.0f} s per seed"
+            f"{escape(agent)}: plateau {p['plateau']:.2f} (expert {expert:.2f}); {reached}{cost}"
         )
 
 
@@ -647,6 +654,11 @@ def add_curves_command(commands: argparse._SubParsersAction) -> None:
     )
     curves.add_argument(
         "--merge", help="comma-separated curve files of the same --env to merge into --out"
+    )
+    curves.add_argument(
+        "--label-by",
+        metavar="FIELD",
+        help="--merge: one curve per agent and value of this config field (e.g. learning_rate)",
     )
     curves.add_argument(
         "--replay", help="--phase irl: comma-separated JSON files of earlier runs, replayed only"
