@@ -21,9 +21,14 @@ _DRIVING_PRETRAINING = dict(
     buffer_size=50_000,
     batch_size=128,
 )
+# Pre-training learning rates: the highest plateau of each agent on Roundabout's curves over
+# 1.5e-5 .. 1.5e-3 (seed 1; leaderboard/curves/BasisRoundabout-v0-learning-rates.json,
+# docs/decisions.md). At the 5e-4 that both had from Fruit, BASIS's returns swung by ~2 between
+# checkpoints around a plateau of 3.6; at 5e-5 they plateau at 7.0. basis-no-sf's plateau was
+# the same at 1.5e-4 and 5e-4 and lower at 1.5e-3. Highway shares them, unmeasured.
 _DRIVING_AGENTS = {
-    "basis": _DRIVING_PRETRAINING,
-    "basis-no-sf": _DRIVING_PRETRAINING,
+    "basis": dict(_DRIVING_PRETRAINING, learning_rate=5e-5),
+    "basis-no-sf": dict(_DRIVING_PRETRAINING, learning_rate=5e-4),
     "iq-learn": dict(gamma=0.9, num_envs=2, random_steps=100),
     "iql": dict(gamma=0.9),
     "mt-irl": dict(gamma=0.9, pretrain_batch_size=128),
@@ -39,8 +44,11 @@ _STOP = {"irl_early_stopping": IRL_EARLY_STOPPING}
 
 _DRIVING_BUDGETS = {
     "smoke": Budgets(pretrain_env_steps=120, irl_env_steps=2 * 5, irl_gradient_steps=5, **_STOP),
+    # Roundabout's pre-training returns reach 95% of their plateau at 90k (BASIS, seed 1) and
+    # 50k-80k (basis-no-sf, seeds 0-1) env steps (leaderboard/curves/BasisRoundabout-v0.json);
+    # Highway's curves are not measured yet and it shares the budget. Until 2026-12-20: 40k.
     "paper": Budgets(
-        pretrain_env_steps=40_000, irl_env_steps=2 * 2_000, irl_gradient_steps=2_000, **_STOP
+        pretrain_env_steps=100_000, irl_env_steps=2 * 2_000, irl_gradient_steps=2_000, **_STOP
     ),
 }
 

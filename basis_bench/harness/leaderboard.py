@@ -1216,6 +1216,18 @@ def _markdown(
         for profile, records, _ in sections
     ]
     lines.append("")
+    plots = sorted(curves.glob("*.png")) if curves is not None and curves.is_dir() else []
+    if plots:  # every env's, also of an env whose records are not in yet
+        lines += [
+            "Pre-training learning curves (`basis-bench curves`, the measurements behind "
+            "the pre-training budgets and rates; `docs/decisions.md` says which is which):",
+            "",
+        ]
+        for plot in plots:
+            data = plot.with_suffix(".json")
+            link = f" (data: [curves/{data.name}](curves/{data.name}))" if data.is_file() else ""
+            lines.append(f"* [curves/{plot.name}](curves/{plot.name}){link}")
+        lines.append("")
     for profile, records, rows in sections:
         lines += _profile_lines(profile, rows, records, curves, (prefaces or {}).get(profile))
     return "\n".join(lines) + "\n"
