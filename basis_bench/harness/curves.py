@@ -501,7 +501,9 @@ def _merge(args: argparse.Namespace, console) -> int:
                 if args.label_by:  # one curve per value of the field
                     label = f"{agent} {args.label_by}={run.get('config', {}).get(args.label_by)}"
                 runs.setdefault(label, {})[run["seed"]] = run
-    data = {**files[0], "runs": {a: [r[s] for s in sorted(r)] for a, r in runs.items()}}
+    shared = ("format", "env_id", "every", "episodes", "policy")  # not one file's run state
+    data = {k: files[0][k] for k in shared if k in files[0]}
+    data["runs"] = {a: [r[s] for s in sorted(r)] for a, r in runs.items()}
     data["expert_returns"] = np.mean(list(experts.values()), axis=0).tolist()
     data["expert_returns_by_seed"] = dict(sorted(experts.items(), key=lambda kv: int(kv[0])))
     data["steps"] = {a: max(r["steps"][-1] for r in runs) for a, runs in data["runs"].items()}
