@@ -52,6 +52,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import functools
+import json
 import os
 import re
 import shlex
@@ -211,8 +212,6 @@ def _agent_config(spec: SweepSpec, cell: Cell, cache: dict) -> dict | None:
     """The config a cell's agent would run with today (its env card's defaults and the spec's
     overrides), as a record stores it; ``None`` for an agent without a ``config_class``. A
     record of another config is stale: the card's defaults are not part of the settings."""
-    import json
-
     key = (cell.agent, cell.env_id)
     if key not in cache:
         config_class = getattr(resolve_agent(cell.agent), "config_class", None)
