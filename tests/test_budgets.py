@@ -296,3 +296,18 @@ def test_curves_set_overrides_the_agents_config_and_records_it(tmp_path, monkeyp
         err = capsys.readouterr().out
         assert "--set" in err and "Traceback" not in err
     assert len(seen) == 1  # refused before any work
+
+
+def test_irl_curves_refuse_an_unknown_agent_or_a_bad_count_before_any_fit(tmp_path, capsys):
+    base = ["curves", "--phase", "irl", "--task", "val", "--out", str(tmp_path), "--quiet"]
+    base += ["--results", str(tmp_path)]
+    for extra, field in (
+        (["--agents", "bc,no-such-agent"], "--agents"),
+        (["--agents", "bc", "--demos", "100,lots"], "--demos"),
+        (["--agents", "bc", "--demos", "0"], "--demos"),
+        (["--agents", "bc", "--steps", "0"], "--steps"),
+    ):
+        assert main(base + extra) == 2
+        err = capsys.readouterr().out
+        assert field in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not list(tmp_path.iterdir())  # no dataset, no pre-training, no curve file

@@ -292,7 +292,26 @@ def cmd_irl_curves(args: argparse.Namespace, console) -> int:
     if args.task != "val":
         console.print("[red]error:[/red] --phase irl chooses a setting: only --task val")
         return 2
-    demos = parse_list(args.demos or "1000,10000", int)
+    try:
+        demos = parse_list(args.demos or "1000,10000", int)
+        seeds = parse_list(args.seeds, int)
+    except ValueError:
+        demos = seeds = ()
+    if not demos or min(demos) < 1 or not seeds or args.steps < 1 or args.every < 1:
+        console.print(
+            "[red]error:[/red] --demos positive integers; --seeds integers; --steps, --every "
+            "positive"
+        )
+        return 2
+    if not args.replay:  # every agent checked before the first fit
+        from basis_bench.agents import AgentNotFoundError, get_agent_class
+
+        try:
+            for agent in parse_list(args.agents):
+                get_agent_class(agent)
+        except AgentNotFoundError as error:
+            console.print(f"[red]error:[/red] --agents: {escape(str(error))}")
+            return 2
     pretrain = args.pretrain_steps or env_card(args.env).budgets_for("paper").pretrain_env_steps
     runs = {}
     if args.replay:  # the curves of earlier runs, no new fit
@@ -312,7 +331,7 @@ def cmd_irl_curves(args: argparse.Namespace, console) -> int:
             return 2
     for agent in parse_list(args.agents) if not args.replay else ():
         for n in demos:
-            for seed in parse_list(args.seeds, int):
+            for seed in seeds:
                 key = f"{agent} n{n} s{seed}"
                 with console.status(f"{escape(key)}: pre-training (or cached) and fitting"):
                     runs[key] = irl_curve(
