@@ -25,7 +25,8 @@ _DRIVING_PRETRAINING = dict(
 # 1.5e-5 .. 1.5e-3 (seed 1; leaderboard/curves/BasisRoundabout-v0-learning-rates.json,
 # docs/decisions.md). At the 5e-4 that both had from Fruit, BASIS's returns swung by ~2 between
 # checkpoints around a plateau of 3.6; at 5e-5 they plateau at 7.0. basis-no-sf's plateau was
-# the same at 1.5e-4 and 5e-4 and lower at 1.5e-3. Highway shares them, unmeasured.
+# the same at 1.5e-4 and 5e-4 and lower at 1.5e-3. Highway shares them without a grid of its
+# own; BASIS's Highway curve at 5e-5 (seed 1) rises to a plateau without such swings.
 _DRIVING_AGENTS = {
     "basis": dict(_DRIVING_PRETRAINING, learning_rate=5e-5),
     "basis-no-sf": dict(_DRIVING_PRETRAINING, learning_rate=5e-4),
@@ -42,15 +43,18 @@ _DRIVING_AGENTS = {
 # Every profile's IRL stops early by the one rule (the budgets' irl_gradient_steps is its cap).
 _STOP = {"irl_early_stopping": IRL_EARLY_STOPPING}
 
-_DRIVING_BUDGETS = {
-    "smoke": Budgets(pretrain_env_steps=120, irl_env_steps=2 * 5, irl_gradient_steps=5, **_STOP),
-    # Roundabout's pre-training returns reach 95% of their plateau at 90k (BASIS, seed 1) and
-    # 50k-80k (basis-no-sf, seeds 0-1) env steps (leaderboard/curves/BasisRoundabout-v0.json);
-    # Highway's curves are not measured yet and it shares the budget. Until 2026-12-20: 40k.
-    "paper": Budgets(
-        pretrain_env_steps=100_000, irl_env_steps=2 * 2_000, irl_gradient_steps=2_000, **_STOP
-    ),
-}
+
+def _driving_budgets(pretrain_env_steps: int) -> dict[str, Budgets]:
+    """The driving profiles' budgets; only the paper profile's pre-training differs by env."""
+    smoke = Budgets(pretrain_env_steps=120, irl_env_steps=2 * 5, irl_gradient_steps=5, **_STOP)
+    paper = Budgets(
+        pretrain_env_steps=pretrain_env_steps,
+        irl_env_steps=2 * 2_000,
+        irl_gradient_steps=2_000,
+        **_STOP,
+    )
+    return {"smoke": smoke, "paper": paper}
+
 
 _DRIVING_EXPERT_SETTINGS = {"lookahead": 5, "danger_lookahead": 5}
 
@@ -88,7 +92,10 @@ HIGHWAY = EnvCard(
         settings=_DRIVING_EXPERT_SETTINGS,
         training={"total_steps": 100_000, "test_task_share": 0.5},
     ),
-    budgets=_DRIVING_BUDGETS,
+    # BASIS's pre-training returns reach 95% of their plateau at 120k env steps (seed 1,
+    # leaderboard/curves/BasisHighway-v0.json); basis-no-sf's curve is not measured yet and can
+    # only raise it. Until 2026-12-22: Roundabout's 100k.
+    budgets=_driving_budgets(pretrain_env_steps=150_000),
     network=NetworkCard(trunk="kinematics", head_hidden=256, head_activation="relu"),
     agent_defaults=_DRIVING_AGENTS,
     behaviour="lane_occupancy",
@@ -105,7 +112,10 @@ ROUNDABOUT = EnvCard(
         # small MLP learns slowly from the roundabout's absolute coordinates.
         training={"total_steps": 150_000, "ego_relative": True, "test_task_share": 0.5},
     ),
-    budgets=_DRIVING_BUDGETS,
+    # The pre-training returns reach 95% of their plateau at 90k (BASIS, seed 1) and 50k-80k
+    # (basis-no-sf, seeds 0-1) env steps (leaderboard/curves/BasisRoundabout-v0.json). Until
+    # 2026-12-20: 40k.
+    budgets=_driving_budgets(pretrain_env_steps=100_000),
     network=NetworkCard(trunk="kinematics", head_hidden=256, head_activation="relu"),
     agent_defaults=_DRIVING_AGENTS,
     behaviour="lane_occupancy",
