@@ -20,6 +20,12 @@ from basis_bench.harness.validate import validate_folder
 pytestmark = pytest.mark.skipif(os.name != "posix", reason="POSIX signals and process groups")
 
 
+PATIENT_AGENT = SLOW_AGENT.replace("time.sleep(0.6)", "time.sleep(2.0)")
+"""The slow agent with 2 s fits: the signal must land while cells are left, even when a loaded
+machine lets the test see the first record only seconds after it was written."""
+assert PATIENT_AGENT != SLOW_AGENT
+
+
 def _argv(agent: Path, results: Path, workers: int) -> list[str]:
     return slow_sweep_argv(
         agent, results, "stop", "10,20,30,40", "--workers", str(workers), "--quiet"
@@ -74,7 +80,7 @@ def _check_stopped(driver, out: str, err: str, seconds: float, signame: str, arg
 def test_sigint_to_a_pool_sweep_stops_it_and_the_command_resumes_it(tmp_path):
     """Ctrl-C in a terminal: SIGINT to the whole process group (the driver and its workers)."""
     agent = tmp_path / "slow_agent.py"
-    agent.write_text(SLOW_AGENT)
+    agent.write_text(PATIENT_AGENT)
     results = tmp_path / "results"
     sweep = results / "stop"
     argv = _argv(agent, results, workers=2)
@@ -107,7 +113,7 @@ def test_sigint_to_a_pool_sweep_stops_it_and_the_command_resumes_it(tmp_path):
 def test_sigterm_to_an_in_process_sweep_stops_it(tmp_path):
     """SIGTERM to the driver alone (``kill PID``), the cells running in the driver itself."""
     agent = tmp_path / "slow_agent.py"
-    agent.write_text(SLOW_AGENT)
+    agent.write_text(PATIENT_AGENT)
     results = tmp_path / "results"
     sweep = results / "stop"
     argv = _argv(agent, results, workers=1)
