@@ -15,7 +15,8 @@ from basis_bench.agents.training import EarlyStopper, FitLoop
 from basis_bench.budgets import EarlyStopping
 from basis_bench.cli import main
 from basis_bench.demos import DemonstrationInfo, Demonstrations
-from basis_bench.harness.curves import plateau, plateau_fraction, smooth
+from basis_bench.envs import env_card
+from basis_bench.harness.curves import irl_curve, plateau, plateau_fraction, smooth
 
 torch.set_num_threads(1)
 
@@ -311,3 +312,14 @@ def test_irl_curves_refuse_an_unknown_agent_or_a_bad_count_before_any_fit(tmp_pa
         err = capsys.readouterr().out
         assert field in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert not list(tmp_path.iterdir())  # no dataset, no pre-training, no curve file
+
+
+def test_irl_curves_give_online_iq_learn_the_profiles_env_steps_per_gradient_step(tmp_path):
+    """Before, the curve's problem had no env steps, so online IQ-Learn refused to fit."""
+    paper = env_card(FRUIT).budgets_for("paper")
+    per_step = paper.irl_env_steps // paper.irl_gradient_steps
+    args = ("val", 600, 0, 4, 2, 512, tmp_path)  # task, demos, seed, steps, every, pre-training
+    online = irl_curve(FRUIT, "iq-learn", *args)
+    assert 0 < online["env_steps_used"] <= 4 * per_step
+    assert [step for step, _ in online["heldout_losses"]] == [0, 2, 4]
+    assert irl_curve(FRUIT, "bc", *args)["env_steps_used"] == 0

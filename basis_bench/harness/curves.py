@@ -172,7 +172,9 @@ def irl_curve(
 ) -> dict:
     """One agent's fit on ``n_demos`` demonstrations of ``task`` (run ``seed``, the harness's
     datasets, pre-training and split, cached under ``root``) to ``steps`` gradient steps, the
-    held-out loss every ``every``: ``{"heldout_losses": [[step, loss], ...], "seconds"}``."""
+    held-out loss every ``every``: ``{"heldout_losses": [[step, loss], ...], "seconds",
+    "env_steps_used"}``. Online agents get the paper profile's reward-free env steps per
+    gradient step (the cards' one rule), times ``steps``."""
     from basis_bench.agents import (
         get_agent_class,
         make_irl_problem,
@@ -181,6 +183,7 @@ def irl_curve(
     )
     from basis_bench.budgets import EarlyStopping
     from basis_bench.demos import load_demonstrations
+    from basis_bench.envs import env_card
     from basis_bench.harness.data import ensure_dataset, expert_demonstration_source
 
     datasets = root / "datasets"
@@ -191,10 +194,22 @@ def irl_curve(
     dataset = ensure_dataset(env_id, task, seed, n_demos, datasets)
     demos = load_demonstrations(dataset, root=datasets, env_id=env_id, transitions=n_demos)
     never = EarlyStopping(every=every, patience=steps + 1)
-    problem = make_irl_problem(env_id, demos, gradient_steps=steps, early_stopping=never, seed=seed)
+    paper = env_card(env_id).budgets_for("paper")
+    problem = make_irl_problem(
+        env_id,
+        demos,
+        env_steps=paper.irl_env_steps // paper.irl_gradient_steps * steps,
+        gradient_steps=steps,
+        early_stopping=never,
+        seed=seed,
+    )
     start = time.perf_counter()
     agent.fit(problem)
-    return {"heldout_losses": problem.heldout_losses, "seconds": time.perf_counter() - start}
+    return {
+        "heldout_losses": problem.heldout_losses,
+        "seconds": time.perf_counter() - start,
+        "env_steps_used": problem.steps_used,
+    }
 
 
 def replay_rule(heldout_losses, rule, steps: int) -> tuple[int, int]:
