@@ -242,6 +242,27 @@ def test_a_sweep_runs_whole_seeds_in_batches_that_keep_every_worker_busy():
     assert sum(seed_batches(one, 2), []) == one  # every cell once, in order
 
 
+def test_a_sweep_runs_the_cells_that_read_shared_data_after_every_other_cell():
+    """mt-irl reads demonstrations of every pre-training task, which all its seeds share: its
+    cells come last, so an empty cache's first sitting lands the other agents' records."""
+    from basis_bench.harness.spec import Cell, seed_batches
+
+    spec = SweepSpec(("mt-irl", "bc"), ("BasisFruit-v1",), (1,), (0, 1), epic=False)
+    cells = [Cell(a, "BasisFruit-v1", "test", 1, s) for s in range(2) for a in ("mt-irl", "bc")]
+    assert spec.needs_shared_data(cells[0]) and not spec.needs_shared_data(cells[1])
+    batches = seed_batches(cells, 1, spec.needs_shared_data)
+    assert [[(c.agent, c.seed) for c in b] for b in batches] == [
+        [("bc", 0)],
+        [("bc", 1)],
+        [("mt-irl", 0)],
+        [("mt-irl", 1)],
+    ]
+    shared = [u for u in preparation_units(spec, cells) if u.kind == "pretraining-demonstrations"]
+    assert shared and not any(
+        u.kind == "pretraining-demonstrations" for u in preparation_units(spec, batches[0])
+    )
+
+
 def test_the_pretraining_cost_is_a_fixed_part_plus_the_slope_between_two_lengths():
     from basis_bench.harness.costs import _agent_units
 

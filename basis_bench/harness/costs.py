@@ -477,7 +477,7 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, *, to_do)
         unit_s[unit] = result.units[unit.cell_id] = seconds
     # The sweep's schedule (seed_batches): the first batch's units, then each batch's groups
     # with the next batch's units ahead of them (a unit prepared already is current by then).
-    batches = seed_batches(sorted(to_do, key=all_cells.index), workers)
+    batches = seed_batches(sorted(to_do, key=all_cells.index), workers, spec.needs_shared_data)
     prepared: set[Unit] = set()
 
     def units_of(batch: list[Cell]) -> list[float]:

@@ -15,7 +15,7 @@ import dataclasses
 import hashlib
 import json
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from basis_bench.budgets import Budgets, EarlyStopping
@@ -309,6 +309,11 @@ class SweepSpec:
         overrides = self.agent_configs.get(agent, {})
         return int(cls.config_class.for_env(env_id, **overrides).pretrain_demo_transitions)
 
+    def needs_shared_data(self, cell: Cell) -> bool:
+        """Whether ``cell`` reads data that every seed shares (its agent's pre-training-task
+        demonstrations), which :func:`seed_batches` runs last."""
+        return self.pretraining_demo_transitions(cell.agent, cell.env_id) > 0
+
     def _pretraining_demonstrations(self, cell: Cell) -> dict:
         """The pre-training demonstration set of an agent that uses one (none for the others,
         whose results do not depend on it)."""
@@ -386,11 +391,24 @@ EPIC_MEAN_SAMPLES = 16
 """EPIC's state pairs for the canonicalisation's expectations (``reward_scores``)."""
 
 
-def seed_batches(cells: Sequence[Cell], workers: int) -> list[list[Cell]]:
+def seed_batches(
+    cells: Sequence[Cell], workers: int, last: Callable[[Cell], bool] | None = None
+) -> list[list[Cell]]:
     """``cells`` in batches of whole (env, task, seed)s, in order, each with at least
     ``workers`` groups (cells sharing a pre-trained state) where there are that many: a sweep
     prepares a batch's datasets and references just before its cells run, so a sitting
-    prepares only the seeds it reaches, and every worker has a group to run."""
+    prepares only the seeds it reaches, and every worker has a group to run.
+
+    The cells for which ``last(cell)`` holds (:meth:`SweepSpec.needs_shared_data`) are batched
+    the same way after all the others: the data every seed of theirs shares (mt-irl's
+    pre-training demonstrations, hours of expert steps on a driving env) is then prepared
+    beside the other agents' cells, and a sitting that starts from an empty cache lands those
+    agents' records first."""
+    first = [c for c in cells if last is None or not last(c)]
+    return _batches(first, workers) + _batches([c for c in cells if c not in first], workers)
+
+
+def _batches(cells: Sequence[Cell], workers: int) -> list[list[Cell]]:
     batches: list[list[Cell]] = []
     seeds: dict[tuple, list[Cell]] = {}
     for cell in cells:

@@ -10,8 +10,8 @@
    follows the schema, has status ``ok``, the same settings and the same agent config is done;
    a missing, corrupted, invalid, stale or failed record is redone;
 3. **prepares** datasets and references (see :mod:`basis_bench.harness.preparation`) for the
-   cells to do of the first batch of seeds (:func:`~basis_bench.harness.spec.seed_batches`), on
-   the workers, then
+   cells to do of the first batch of seeds (:func:`~basis_bench.harness.spec.seed_batches`;
+   the agents that read data every seed shares, mt-irl, come last), on the workers, then
 4. **runs** them batch by batch, each batch's groups beside the next batch's preparation units
    (so no worker waits between batches), grouped by (agent, env, task, seed) so one
    pre-training serves every demonstration count of the group (cached by
@@ -545,7 +545,9 @@ def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, pr
         console.print(f"[yellow]{escape(line)}[/yellow]", soft_wrap=True)
 
     # Ray's instance may hold more CPUs than --workers says: it gets every cell at once.
-    batches = seed_batches(cells, workers) if backend == "local" else [cells]
+    batches = (
+        seed_batches(cells, workers, spec.needs_shared_data) if backend == "local" else [cells]
+    )
     prepared: set[Unit] = set()
 
     def units_of(batch: list[Cell]) -> list[Unit]:
