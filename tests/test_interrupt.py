@@ -36,6 +36,12 @@ def _records(sweep: Path) -> list[Path]:
     return sorted(sweep.rglob("cells/*/*.json"))
 
 
+def _default_sigint() -> None:
+    """Ctrl-C's default in the driver: a test run as a shell's background job (``pytest &``)
+    inherits SIGINT ignored, and a sweep keeps an ignored signal ignored, on purpose."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def _start_then_signal(argv, sweep: Path, send) -> tuple[subprocess.Popen, str, str, float]:
     """Start the sweep in its own process group, ``send`` (``(pid) -> None``) once it wrote its
     first record, and return the process, its output and the seconds it took to end."""
@@ -48,6 +54,7 @@ def _start_then_signal(argv, sweep: Path, send) -> tuple[subprocess.Popen, str, 
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        preexec_fn=_default_sigint,
     )
     try:
         deadline = time.time() + 60
