@@ -404,8 +404,11 @@ def seed_batches(
     pre-training demonstrations, hours of expert steps on a driving env) is then prepared
     beside the other agents' cells, and a sitting that starts from an empty cache lands those
     agents' records first."""
-    first = [c for c in cells if last is None or not last(c)]
-    return _batches(first, workers) + _batches([c for c in cells if c not in first], workers)
+    first: list[Cell] = []
+    rest: list[Cell] = []
+    for cell in cells:
+        (rest if last is not None and last(cell) else first).append(cell)
+    return _batches(first, workers) + _batches(rest, workers)
 
 
 def _batches(cells: Sequence[Cell], workers: int) -> list[list[Cell]]:
