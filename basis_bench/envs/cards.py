@@ -92,9 +92,9 @@ HIGHWAY = EnvCard(
         settings=_DRIVING_EXPERT_SETTINGS,
         training={"total_steps": 100_000, "test_task_share": 0.5},
     ),
-    # BASIS's pre-training returns reach 95% of their plateau at 120k env steps (seed 1,
-    # leaderboard/curves/BasisHighway-v0.json); basis-no-sf's curve is not measured yet and can
-    # only raise it. Until 2026-12-22: Roundabout's 100k.
+    # The pre-training returns reach 95% of their plateau at 120k env steps (BASIS) and 110k
+    # (basis-no-sf), seed 1, leaderboard/curves/BasisHighway-v0.json. Until 2026-12-22:
+    # Roundabout's 100k.
     budgets=_driving_budgets(pretrain_env_steps=150_000),
     network=NetworkCard(trunk="kinematics", head_hidden=256, head_activation="relu"),
     agent_defaults=_DRIVING_AGENTS,
