@@ -37,9 +37,10 @@ def _records(sweep: Path) -> list[Path]:
 
 
 def _default_sigint() -> None:
-    """Ctrl-C's default in the driver: a test run as a shell's background job (``pytest &``)
-    inherits SIGINT ignored, and a sweep keeps an ignored signal ignored, on purpose."""
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    """SIGINT not ignored in the driver, so Python installs Ctrl-C's handler: a test run as a
+    shell's background job (``pytest &``) inherits SIGINT ignored, and a sweep keeps an ignored
+    signal ignored, on purpose."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _start_then_signal(argv, sweep: Path, send) -> tuple[subprocess.Popen, str, str, float]:
