@@ -364,6 +364,19 @@ def fit_and_floor(
     times (fits and floors interleaved: the fastest is the least disturbed by other processes).
     Pre-trained agents start from their untrained network (no pre-training budget): an update
     costs the same whatever the weights."""
+    seconds, floors = {steps: [], 2 * steps: []}, []
+    for _ in range(rounds):
+        for n in seconds:
+            agent, fit_s = _fitted_agent(agent_name, demos, n, seed)
+            seconds[n].append(fit_s)
+            floors.append(floor(agent))
+    return steps / (min(seconds[2 * steps]) - min(seconds[steps])), max(floors)
+
+
+def _fitted_agent(agent_name: str, demos, steps: int, seed: int):
+    """``(agent, seconds of its fit)``: the agent pre-trained for one env step (its untrained
+    network) and fitted for ``steps`` IRL gradient steps on ``demos``, with the harness's online
+    budget for them (which iq-learn uses)."""
     from basis_bench.agents import make_agent
     from basis_bench.agents.basis import BasisConfig
     from basis_bench.agents.handles import make_irl_problem, make_pretraining_suite
@@ -371,20 +384,15 @@ def fit_and_floor(
     def source(task_index, transitions, trajectories):
         return demos  # mt-irl's pre-training demonstrations; no update is made with them
 
+    agent = make_agent(agent_name, IRL_ENV, seed)
+    agent.pretrain(make_pretraining_suite(IRL_ENV, 1, seed, demonstration_source=source))
     per_update = BasisConfig.for_env(IRL_ENV).env_steps_per_update
-    seconds, floors = {steps: [], 2 * steps: []}, []
-    for _ in range(rounds):
-        for n in seconds:
-            agent = make_agent(agent_name, IRL_ENV, seed)
-            agent.pretrain(make_pretraining_suite(IRL_ENV, 1, seed, demonstration_source=source))
-            problem = make_irl_problem(  # the online budget of the harness (iq-learn uses it)
-                IRL_ENV, demos, env_steps=per_update * n, gradient_steps=n, seed=seed
-            )
-            start = time.perf_counter()
-            agent.fit(problem)
-            seconds[n].append(time.perf_counter() - start)
-            floors.append(floor(agent))
-    return steps / (min(seconds[2 * steps]) - min(seconds[steps])), max(floors)
+    problem = make_irl_problem(
+        IRL_ENV, demos, env_steps=per_update * steps, gradient_steps=steps, seed=seed
+    )
+    start = time.perf_counter()
+    agent.fit(problem)
+    return agent, time.perf_counter() - start
 
 
 @contextlib.contextmanager
@@ -545,6 +553,52 @@ def reoptimise_driving(scale: float = 1.0, seed: int = 0) -> list[Comparison]:
     return results
 
 
+# ---------------------------------------------------------------------- evaluation
+EVAL_EPISODES = 5
+"""Evaluation episodes of each agent per timing (at ``--scale 1``): the quick profile's."""
+
+EVAL_FIT_STEPS = 20
+"""IRL gradient steps of the agents timed: acting costs the same whatever the weights."""
+
+
+def evaluation(scale: float = 1.0, seed: int = 0) -> list[Comparison]:
+    """Each built-in agent's evaluation on Fruit, in episodes per second: one episode after
+    another (:func:`~basis_bench.rollouts.rollout`, as the paper profile evaluates) against the
+    episodes stepped together (:func:`~basis_bench.rollouts.rollout_lockstep`, the quick
+    profile's ``eval_lockstep``), on the same eval-stream seeds; the fastest of two interleaved
+    rounds, torch on one thread. The agents are fitted for :data:`EVAL_FIT_STEPS` steps on 1,000
+    expert demonstrations from their untrained networks."""
+    with _torch_threads(1):
+        return _evaluation(scale, seed)
+
+
+def _evaluation(scale: float, seed: int) -> list[Comparison]:
+    from basis_bench.agents.registry import AGENTS
+    from basis_bench.harness.data import rollouts
+
+    demos = _fruit_demonstrations(1000, seed)
+    n = max(2, round(EVAL_EPISODES * scale))
+    results = []
+    for name in AGENTS:
+        agent, _ = _fitted_agent(name, demos, EVAL_FIT_STEPS, seed)
+        best = {False: 0.0, True: 0.0}
+        for _ in range(2):
+            for lockstep in best:
+                start = time.perf_counter()
+                rollouts(IRL_ENV, "test", agent, seed, n, lockstep=lockstep)
+                best[lockstep] = max(best[lockstep], n / (time.perf_counter() - start))
+        results.append(
+            Comparison(
+                f"{name} evaluation, {n} episodes (episodes/s)",
+                "one at a time",
+                "lockstep",
+                best[False],
+                best[True],
+            )
+        )
+    return results
+
+
 # ---------------------------------------------------------------------- re-optimisation
 REOPTIMISE_ENV = "BasisFruit-v1"
 REOPTIMISE_EPISODES = 4
@@ -619,6 +673,7 @@ GROUPS = {
     "fast-highway": fast_highway,
     "async": async_driving,
     "irl-update": irl_updates,
+    "evaluate": evaluation,
     "expert": experts,
     "reoptimise-driving": reoptimise_driving,
     "reoptimise": reoptimise,

@@ -1,10 +1,12 @@
-"""Episodes, the seed of every environment reset, and the one loop that rolls a policy out.
+"""Episodes, the seed of every environment reset, and the loops that roll a policy out.
 
-An :class:`Episode` is a whole, seeded episode of a policy. :func:`rollout` is the only place
-that steps a policy through an env; :func:`run_episodes` runs it over a list of reset seeds,
-here or in worker processes. Demonstrations (:mod:`basis_bench.demos`), references and
-evaluation (:mod:`basis_bench.harness`) and the expert report (:mod:`basis_bench.experts`) all
-use them, so an episode is the same function of its seed wherever it is rolled out.
+An :class:`Episode` is a whole, seeded episode of a policy. :func:`rollout` steps a policy
+through an env, :func:`rollout_lockstep` several episodes together (one batched action choice
+per step, for evaluating agents), and both record through one recorder; :func:`run_episodes`
+runs :func:`rollout` over a list of reset seeds, here or in worker processes. Demonstrations
+(:mod:`basis_bench.demos`), references and evaluation (:mod:`basis_bench.harness`) and the
+expert report (:mod:`basis_bench.experts`) all use them, so an episode is the same function of
+its seed wherever it is rolled out.
 
 **The seed map.** Every seed an environment is reset with comes from this module. For a run seed
 ``s`` (the sweep's seed, ``0 <= s < RUN_SEEDS``) the streams are pairwise disjoint (checked in
@@ -85,6 +87,7 @@ __all__ = [
     "policy_rng",
     "pretraining_env_seed",
     "rollout",
+    "rollout_lockstep",
     "run_episodes",
     "start_episode",
 ]
@@ -319,7 +322,50 @@ class Episode:
         return float(self.rewards.sum())
 
 
-# ---------------------------------------------------------------------- the loop
+# ---------------------------------------------------------------------- the loops
+class _Recorder:
+    """One episode in progress in ``env``, reset with ``seed``: the observation to act on, the
+    policy's generator (:func:`policy_rng` of the seed) and what each step logs."""
+
+    def __init__(self, env: gym.Env, seed: int, log_info: Sequence[str]):
+        self.env, self.seed = env, seed
+        self.obs, _ = env.reset(seed=seed)
+        self.rng = policy_rng(seed)
+        self.n_actions = env.action_space.n
+        self.done = False
+        self.observations, self.actions, self.rewards = [self.obs], [], []
+        self.features, self.terminations, self.truncations = [], [], []
+        self.logged: dict[str, list] = {key: [] for key in log_info}
+
+    def step(self, action) -> None:
+        action = _check_action(action, self.n_actions)
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.obs = obs
+        self.observations.append(obs)
+        self.actions.append(action)
+        self.rewards.append(reward)
+        self.features.append(info["reward_features"])
+        self.terminations.append(terminated)
+        self.truncations.append(truncated)
+        for key, values in self.logged.items():
+            if key in info:
+                values.append(info[key])
+        self.done = bool(terminated or truncated)
+
+    def episode(self) -> Episode:
+        steps = len(self.actions)
+        return Episode(
+            observations=np.asarray(self.observations, dtype=self.env.observation_space.dtype),
+            actions=np.asarray(self.actions, dtype=np.int64),
+            rewards=np.asarray(self.rewards, dtype=np.float64),
+            reward_features=np.asarray(self.features, dtype=np.float64).reshape(steps, -1),
+            terminations=np.asarray(self.terminations, dtype=bool),
+            truncations=np.asarray(self.truncations, dtype=bool),
+            seed=self.seed,
+            step_info={k: np.asarray(v) for k, v in self.logged.items() if len(v) == steps},
+        )
+
+
 def rollout(
     env: gym.Env,
     policy: Policy,
@@ -343,37 +389,52 @@ def rollout(
         ValueError: the policy returned something other than an integer action of the env.
     """
     act = as_callable(policy)
-    obs, _ = env.reset(seed=seed)
+    episode = _Recorder(env, seed, log_info)
     if share_env:
         start_episode(act, env)
-    rng = policy_rng(seed)
-    observations, actions, rewards, features, terminations, truncations = [obs], [], [], [], [], []
-    logged: dict[str, list] = {key: [] for key in log_info}
-    n_actions = env.action_space.n
-    while True:
-        action = _check_action(act(obs, rng), n_actions)
-        obs, reward, terminated, truncated, info = env.step(action)
-        observations.append(obs)
-        actions.append(action)
-        rewards.append(reward)
-        features.append(info["reward_features"])
-        terminations.append(terminated)
-        truncations.append(truncated)
-        for key, values in logged.items():
-            if key in info:
-                values.append(info[key])
-        if terminated or truncated:
-            break
-    return Episode(
-        observations=np.asarray(observations, dtype=env.observation_space.dtype),
-        actions=np.asarray(actions, dtype=np.int64),
-        rewards=np.asarray(rewards, dtype=np.float64),
-        reward_features=np.asarray(features, dtype=np.float64).reshape(len(actions), -1),
-        terminations=np.asarray(terminations, dtype=bool),
-        truncations=np.asarray(truncations, dtype=bool),
-        seed=seed,
-        step_info={k: np.asarray(v) for k, v in logged.items() if len(v) == len(actions)},
-    )
+    while not episode.done:
+        episode.step(act(episode.obs, episode.rng))
+    return episode.episode()
+
+
+def rollout_lockstep(
+    envs: Sequence[gym.Env], policy: Policy, seeds: Sequence[int], *, log_info: Sequence[str] = ()
+) -> list[Episode]:
+    """Whole episodes of ``policy``, ``envs[i]`` reset with ``seeds[i]``, stepped together: at
+    each step one call of the policy's ``act_each(observations, generators)`` chooses the
+    actions of every episode still running, so a network runs one forward pass for all of them.
+
+    Episode ``i`` acts with :func:`policy_rng` ``(seeds[i])``, as in :func:`rollout`: row ``j``
+    of ``act_each`` draws from ``generators[j]`` alone. A policy without ``act_each`` acts on each
+    row. The episodes are :func:`rollout`'s but for the rounding of a batched forward pass,
+    which may differ from one row's in the last bits and so, at a near tie, change a sampled
+    action. For agents (no ``share_env``).
+
+    Raises:
+        ValueError: ``envs`` and ``seeds`` differ in length, or the policy returned other than
+            one integer action of the env per row.
+    """
+    if len(envs) != len(seeds):
+        raise ValueError(f"{len(envs)} envs for {len(seeds)} seeds; give one env per seed")
+    act_each = getattr(policy, "act_each", None)
+    if act_each is None:
+        act = as_callable(policy)
+
+        def act_each(observations, generators):
+            return [act(obs, rng) for obs, rng in zip(observations, generators)]
+
+    episodes = [_Recorder(env, seed, log_info) for env, seed in zip(envs, seeds)]
+    running = list(episodes)
+    while running:
+        actions = act_each(np.stack([e.obs for e in running]), [e.rng for e in running])
+        if len(actions) != len(running):
+            raise ValueError(
+                f"act_each returned {len(actions)} actions for {len(running)} observations"
+            )
+        for episode, action in zip(running, actions):
+            episode.step(action)
+        running = [e for e in running if not e.done]
+    return [e.episode() for e in episodes]
 
 
 def run_episodes(

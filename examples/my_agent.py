@@ -14,7 +14,8 @@ What it does (deliberately small, so the file reads as a template, not as a meth
   ``gradient_steps`` where the problem gives none; each ``optimizer.step()`` is one);
 * ``reward``: the inverse soft Bellman residual ``r(s, a, s') = Q(s, a) - gamma V(s')`` with
   ``V = logsumexp Q``, as IQ-Learn recovers a reward from Q;
-* ``act``: the greedy action of ``Q``.
+* ``act``: the greedy action of ``Q`` (``act_batch`` and ``act_each``, many rows in one
+  forward pass: the optional batched forms).
 """
 
 from __future__ import annotations
@@ -72,6 +73,9 @@ class MyAgent(Agent):
     def act_batch(self, obs, rng: np.random.Generator) -> np.ndarray:
         with torch.no_grad():
             return self.q(self._x(obs)).argmax(1).numpy().astype(np.int64)
+
+    def act_each(self, obs, rngs) -> np.ndarray:
+        return self.act_batch(obs, None)  # greedy: no row draws from its generator
 
     def reward(self, obs, actions, next_obs) -> np.ndarray:
         with torch.no_grad():

@@ -827,6 +827,10 @@ def test_each_agent_runs_end_to_end(name, env_id, demo_root, tmp_path):
     assert rewards.shape == (len(demos),) and np.isfinite(rewards).all()
     batch = agent.act_batch(demos.observations[:7], rng)
     assert batch.shape == (7,)
+    # act_each: row i as act(obs[i], rngs[i]), whatever the agent samples (lockstep evaluation)
+    each = agent.act_each(demos.observations[:7], [np.random.default_rng(i) for i in range(7)])
+    alone = [agent.act(o, np.random.default_rng(i)) for i, o in enumerate(demos.observations[:7])]
+    np.testing.assert_array_equal(each, alone)
 
 
 def test_example_agent_fits_and_acts(demo_root, monkeypatch):
@@ -840,6 +844,9 @@ def test_example_agent_fits_and_acts(demo_root, monkeypatch):
     assert rewards.shape == (len(demos),) and np.isfinite(rewards).all()
     accuracy = np.mean(agent.act_batch(demos.observations, None) == demos.actions)
     assert accuracy > 0.3
+    rows = demos.observations[:5]
+    each = agent.act_each(rows, [np.random.default_rng(i) for i in range(5)])
+    np.testing.assert_array_equal(each, [agent.act(o, None) for o in rows])
     untrained = make_agent("examples.my_agent:MyAgent", FRUIT, 0)
     untrained.fit(make_irl_problem(FRUIT, demos, gradient_steps=0))
     torch.manual_seed(0)
@@ -886,3 +893,17 @@ def test_fit_computes_per_fit_inputs_once_with_the_same_parameters(demo_root):
                 agent.irl_step(agent._irl["demos"].sample(rng, agent.config.irl_batch_size))
         fitted.append([*agent._irl["psi"].parameters(), agent._irl["w"]])
     assert all(torch.equal(a, b) for a, b in zip(*fitted, strict=True))
+
+
+def test_sample_softmax_draws_each_row_from_its_own_generator():
+    """One generator per row: row i is the sample a one-row call with that generator draws."""
+    from basis_bench.agents.common import act_from_values, sample_softmax
+
+    logits = np.random.default_rng(0).normal(size=(6, 4)) * 3
+    rows = sample_softmax(logits, [np.random.default_rng(10 + i) for i in range(6)])
+    alone = [sample_softmax(logits[i : i + 1], np.random.default_rng(10 + i))[0] for i in range(6)]
+    np.testing.assert_array_equal(rows, alone)
+    shared = sample_softmax(logits, np.random.default_rng(10))
+    assert shared[0] == rows[0]  # the first row's draw is the first of the shared generator
+    with pytest.raises(ValueError, match="2 generators for 6 rows"):
+        act_from_values(logits, False, 1.0, [np.random.default_rng(0)] * 2)

@@ -355,6 +355,9 @@ def test_each_baseline_runs_end_to_end(label, env_id, demo_root, tmp_path):
     else:
         assert rewards is None  # not applicable, never zeros
     assert agent.act_batch(demos.observations[:7], rng).shape == (7,)
+    each = agent.act_each(demos.observations[:7], [np.random.default_rng(i) for i in range(7)])
+    alone = [agent.act(o, np.random.default_rng(i)) for i, o in enumerate(demos.observations[:7])]
+    np.testing.assert_array_equal(each, alone)  # row i as act(obs[i], rngs[i]): lockstep eval
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)

@@ -86,6 +86,17 @@ def test_perf_all_comparisons_tiny(capsys):
     assert all(r["ratio"] > 0 for r in report["results"])
 
 
+@pytest.mark.slow  # fits and rolls out every agent
+def test_perf_times_every_agents_evaluation_both_ways(capsys):
+    from basis_bench.agents.registry import AGENTS
+
+    assert main(["perf", "--json", "--scale", "0.01", "--only", "evaluate"]) == 0
+    report = json.loads(capsys.readouterr().out)["results"]
+    assert [r["name"].split(" ")[0] for r in report] == list(AGENTS)
+    assert {(r["reference"], r["subject"]) for r in report} == {("one at a time", "lockstep")}
+    assert all(r["ratio"] > 0 for r in report)
+
+
 def test_perf_compares_every_built_in_env_and_only_registered_ones():
     from basis_bench import perf
     from basis_bench.envs import ENV_IDS, env_ids

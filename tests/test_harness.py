@@ -402,6 +402,24 @@ def test_leaderboard_command_writes_readme_csv_and_plots(tmp_path, agent_file):
     }
 
 
+def test_lockstep_evaluation_is_a_setting_stated_only_where_it_is_on():
+    """The quick profile evaluates in lockstep; a spec without it keeps the settings (and the
+    manifest) it had before the setting existed, so the paper records stay current."""
+    from basis_bench.harness.profiles import PROFILES
+    from basis_bench.harness.spec import Cell
+
+    assert PROFILES["quick"].eval_lockstep and not PROFILES["paper"].eval_lockstep
+    cell = Cell("bc", FRUIT, "test", 100, 0)
+    plain = SweepSpec(agents=("bc",), envs=(FRUIT,), demos=(100,), seeds=(0,))
+    lockstep = SweepSpec(**{**vars(plain), "eval_lockstep": True})
+    assert "eval_lockstep" not in plain.cell_settings(cell)
+    assert "eval_lockstep" not in plain.to_dict()
+    assert lockstep.cell_settings(cell) == {**plain.cell_settings(cell), "eval_lockstep": True}
+    assert SweepSpec.from_dict(lockstep.to_dict()).eval_lockstep
+    assert not SweepSpec.from_dict(plain.to_dict()).eval_lockstep
+    assert lockstep.digest() != plain.digest()
+
+
 def test_profiles_are_explicit_and_valid():
     from basis_bench.harness.profiles import PROFILES
 

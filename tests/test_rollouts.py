@@ -1,4 +1,4 @@
-"""Episodes, the seed map and the one rollout loop (:mod:`basis_bench.rollouts`)."""
+"""Episodes, the seed map and the rollout loops (:mod:`basis_bench.rollouts`)."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from basis_bench.rollouts import (
     irl_env_seed,
     pretraining_env_seed,
     rollout,
+    rollout_lockstep,
     run_episodes,
 )
 
@@ -190,3 +191,68 @@ def test_an_invalid_action_is_refused():
             rollout(env, lambda obs, rng: 1.0, 0)
     finally:
         env.close()
+
+
+class _RowPolicy:
+    """A sampling policy with ``act_each``: row ``i`` draws from ``rngs[i]``, as ``act`` does."""
+
+    def __init__(self):
+        self.batches = []
+
+    def act(self, obs, rng):
+        return int(rng.integers(4))
+
+    def act_each(self, obs, rngs):
+        self.batches.append(len(obs))
+        return np.array([rng.integers(4) for rng in rngs])
+
+
+@pytest.mark.parametrize("policy", [random_policy, _RowPolicy()], ids=["callable", "act_each"])
+def test_lockstep_episodes_are_the_one_at_a_time_episodes(policy):
+    """Each episode of the lockstep loop acts with its own seed's generator, so the episodes are
+    those of :func:`rollout` (exactly, for a policy without a batched forward pass)."""
+    from basis_bench.demos import data_sha256
+
+    seeds = [3, 17, 4]
+    envs = [gym.make(FRUIT, task="test") for _ in seeds]
+    try:
+        together = rollout_lockstep(envs, policy, seeds, log_info=("reward_features",))
+        alone = [rollout(envs[0], policy, s, log_info=("reward_features",)) for s in seeds]
+    finally:
+        for env in envs:
+            env.close()
+    assert [e.seed for e in together] == seeds
+    assert data_sha256(together) == data_sha256(alone)
+    logged = together[1].step_info["reward_features"]
+    np.testing.assert_array_equal(logged, alone[1].reward_features)
+    if isinstance(policy, _RowPolicy):  # one call per step for every running episode
+        assert policy.batches[: len(alone[0])] == [3] * len(alone[0])
+
+
+def test_lockstep_refuses_mismatched_envs_and_actions():
+    env = gym.make(FRUIT, task="test")
+    try:
+        with pytest.raises(ValueError, match="1 envs for 2 seeds"):
+            rollout_lockstep([env], random_policy, [0, 1])
+
+        class _Short(_RowPolicy):
+            def act_each(self, obs, rngs):
+                return [0]
+
+        with pytest.raises(ValueError, match="act_each returned 1 actions for 2 observations"):
+            rollout_lockstep([env, gym.make(FRUIT, task="test")], _Short(), [0, 1])
+        with pytest.raises(ValueError, match="expected an integer"):
+            rollout_lockstep([env], lambda obs, rng: 9, [0])
+    finally:
+        env.close()
+
+
+def test_the_harness_evaluates_in_lockstep_on_request():
+    from basis_bench.demos import data_sha256
+    from basis_bench.harness.data import rollouts
+
+    one_by_one = rollouts(FRUIT, "test", random_policy, 2, 3)
+    together = rollouts(FRUIT, "test", random_policy, 2, 3, lockstep=True)
+    assert data_sha256(together.episodes) == data_sha256(one_by_one.episodes)
+    with pytest.raises(ValueError, match="lockstep evaluation is for agents"):
+        rollouts(FRUIT, "test", random_policy, 2, 3, lockstep=True, share_env=True)

@@ -37,6 +37,8 @@ from basis_bench.agents.basis import (
     SuccessorFeatureNet,
 )
 from basis_bench.agents.common import (
+    ActsInBatches,
+    Generators,
     NoPretraining,
     act_from_values,
     batched,
@@ -89,7 +91,7 @@ class NoSFConfig(AgentConfig):
     DEFAULTS_KEY: ClassVar[str] = "basis-no-sf"  # per-env defaults: the env cards' agent_defaults
 
 
-class BasisNoSFAgent(MultiTaskPretraining, Agent):
+class BasisNoSFAgent(MultiTaskPretraining, ActsInBatches, Agent):
     """Multi-task (soft) DQN pre-training, then BC (see the module docstring)."""
 
     name: ClassVar[str] = "basis-no-sf"
@@ -173,10 +175,7 @@ class BasisNoSFAgent(MultiTaskPretraining, Agent):
         net, code = self._irl["net"], self._irl["code"]
         return batched(lambda o: net(o, code.expand(len(o), -1)), obs)
 
-    def act(self, obs, rng: np.random.Generator) -> int:
-        return int(self.act_batch(np.asarray(obs)[None], rng)[0])
-
-    def act_batch(self, obs, rng: np.random.Generator) -> np.ndarray:
+    def act_batch(self, obs, rng: Generators) -> np.ndarray:
         return act_from_values(
             self.q_values(obs), self.config.act_greedy, self.config.irl_bc_temperature, rng
         )

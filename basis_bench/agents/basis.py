@@ -60,6 +60,8 @@ from torch import nn
 from torch.nn import functional as F
 
 from basis_bench.agents.common import (
+    ActsInBatches,
+    Generators,
     act_from_values,
     batched,
     check_problem,
@@ -374,7 +376,7 @@ class MultiTaskPretraining:
 
 
 # ====================================================================== agent
-class BasisAgent(MultiTaskPretraining, Agent):
+class BasisAgent(MultiTaskPretraining, ActsInBatches, Agent):
     """BASIS (see the module docstring). Registered as ``basis``."""
 
     name: ClassVar[str] = "basis"
@@ -576,10 +578,7 @@ class BasisAgent(MultiTaskPretraining, Agent):
             lambda o: (psi_net.psi(psi_net.trunk(o), code.expand(len(o), -1)) * w_e).sum(-1), obs
         )
 
-    def act(self, obs, rng: np.random.Generator) -> int:
-        return int(self.act_batch(np.asarray(obs)[None], rng)[0])
-
-    def act_batch(self, obs, rng: np.random.Generator) -> np.ndarray:
+    def act_batch(self, obs, rng: Generators) -> np.ndarray:
         return act_from_values(
             self.q_values(obs), self.config.act_greedy, self.config.irl_bc_temperature, rng
         )

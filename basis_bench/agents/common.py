@@ -7,7 +7,7 @@ is in :mod:`basis_bench.agents.training`, the networks in :mod:`basis_bench.agen
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 
 import numpy as np
 import torch
@@ -17,6 +17,8 @@ from basis_bench.agents.protocol import Agent, IRLProblem, PretrainingSuite
 from basis_bench.envs import env_card, env_spaces
 
 __all__ = [
+    "ActsInBatches",
+    "Generators",
     "NoPretraining",
     "act_from_values",
     "batched",
@@ -127,20 +129,42 @@ def soft_value(q: torch.Tensor, temperature: float) -> torch.Tensor:
     return temperature * torch.logsumexp(q / temperature, dim=-1)
 
 
-def sample_softmax(logits: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+Generators = np.random.Generator | Sequence[np.random.Generator]
+"""One generator for a whole batch, or one per row (row ``i`` then draws from ``rng[i]`` alone,
+as it would acting on its own)."""
+
+
+def sample_softmax(logits: np.ndarray, rng: Generators) -> np.ndarray:
     """One sample of ``softmax(logits[i])`` per row, by inverting the CDF with one uniform
-    draw per row."""
+    draw per row (from ``rng``, or from ``rng[i]`` given one generator per row)."""
     z = logits - logits.max(1, keepdims=True)
     p = np.exp(z)
     p /= p.sum(1, keepdims=True)
-    u = rng.random((len(p), 1))
+    if isinstance(rng, np.random.Generator):
+        u = rng.random((len(p), 1))
+    else:
+        if len(rng) != len(p):
+            raise ValueError(f"{len(rng)} generators for {len(p)} rows; give one per row")
+        u = np.concatenate([g.random((1, 1)) for g in rng])
     return np.minimum((p.cumsum(1) < u).sum(1), p.shape[1] - 1)
 
 
 def act_from_values(
-    values: np.ndarray, greedy: bool, temperature: float, rng: np.random.Generator
+    values: np.ndarray, greedy: bool, temperature: float, rng: Generators
 ) -> np.ndarray:
     """``argmax`` of each row, or a sample of ``softmax(values / temperature)``."""
     if greedy:
         return values.argmax(1)
     return sample_softmax(values / temperature, rng)
+
+
+class ActsInBatches:
+    """``act`` and ``act_each`` of an agent (mix in before :class:`Agent`) from its
+    ``act_batch(obs, rng)``, which takes one generator per row as well (as
+    :func:`act_from_values` does)."""
+
+    def act(self, obs, rng: np.random.Generator) -> int:
+        return int(self.act_batch(np.asarray(obs)[None], rng)[0])
+
+    def act_each(self, obs, rngs: Sequence[np.random.Generator]) -> np.ndarray:
+        return self.act_batch(obs, list(rngs))

@@ -13,7 +13,9 @@ then
    gradient steps (``agent.fit(problem)``);
 4. returns its **inferred reward** for batches of ``(s, a, s')`` (``agent.reward(obs, actions,
    next_obs)``), or ``None`` when it has none (``has_reward = False``, e.g. behavioural cloning);
-5. **acts**: ``agent.act(obs, rng) -> int`` on the task's plain observation.
+5. **acts**: ``agent.act(obs, rng) -> int`` on the task's plain observation (and, optionally
+   batched, ``act_batch(obs, rng)`` on many, ``act_each(obs, rngs)`` on many with one
+   generator per row: the harness evaluates episodes in lockstep through the latter).
 
 The harness, not the agent, owns budgets, seeds and evaluation: the handles count every
 environment step against their budget and raise :class:`BudgetExceededError` past it.
@@ -31,9 +33,10 @@ reward features, the task, Fruit's ``picked`` and the driving envs' ``crashed``,
 ``lane`` among them. Whatever seed an agent resets a handle env with, the env is reset with a
 seed of the handle's own stream (:func:`~basis_bench.rollouts.agent_env_seed`), never with a
 demonstration or evaluation seed. At evaluation the agent gets observations and a generator
-(``act(obs, rng)``), never the evaluation env: the harness rolls agents out with
-:func:`~basis_bench.rollouts.rollout`'s default ``share_env=False``, so an agent's
-``start_episode(env)``, if it has one, is not called. ``tests/test_agents.py`` walks the object
+(``act(obs, rng)``, ``act_each(obs, rngs)``), never the evaluation env: the harness rolls
+agents out with :func:`~basis_bench.rollouts.rollout`'s default ``share_env=False`` or
+:func:`~basis_bench.rollouts.rollout_lockstep`, so an agent's ``start_episode(env)``, if it
+has one, is not called. ``tests/test_agents.py`` walks the object
 graph an agent receives, on both paths, and steps every handle env to check its infos.
 
 The benchmark's suites are public code, so an agent *could* import a test task's definition, make
@@ -331,6 +334,12 @@ class Agent:
     def act_batch(self, obs, rng: np.random.Generator) -> np.ndarray:
         """Actions for a batch of observations (default: :meth:`act` on each)."""
         return np.array([self.act(o, rng) for o in obs], dtype=np.int64)
+
+    def act_each(self, obs, rngs: Sequence[np.random.Generator]) -> np.ndarray:
+        """One action per row of ``obs``, row ``i`` chosen as ``act(obs[i], rngs[i])`` would
+        choose it: the harness evaluates several episodes in lockstep through it, each with its
+        own generator. Default: :meth:`act` on each row; override it to batch the forward pass."""
+        return np.array([self.act(o, r) for o, r in zip(obs, rngs, strict=True)], dtype=np.int64)
 
     def reward(self, obs, actions, next_obs) -> np.ndarray | None:
         """The inferred reward of each ``(s, a, s')``, shape ``(N,)``; ``None``: no reward."""

@@ -336,6 +336,7 @@ def build_spec(args: argparse.Namespace):
         profile=profile_name,
         agent_configs=dict(profile.agent_configs) if profile else {},
         task=args.task or (profile.task if profile else "test"),
+        eval_lockstep=profile.eval_lockstep if profile else False,
         **_reference_options(profile, args),
     )
     spec.check()
@@ -353,6 +354,7 @@ def build_spec(args: argparse.Namespace):
             profile=profile_name,
             agent_configs=dict(profile.agent_configs),
             task=profile.task,
+            eval_lockstep=profile.eval_lockstep,
             **_reference_options(profile, None),
         )
     show = (

@@ -80,7 +80,14 @@ from basis_bench.io import (
     sha256_file,
 )
 from basis_bench.metrics.coverage import Coverage, coverage_from_episodes
-from basis_bench.rollouts import PRETRAINING_DEMO_SEED, Episode, Policy, episode_seeds, run_episodes
+from basis_bench.rollouts import (
+    PRETRAINING_DEMO_SEED,
+    Episode,
+    Policy,
+    episode_seeds,
+    rollout_lockstep,
+    run_episodes,
+)
 
 if TYPE_CHECKING:
     from basis_bench.agents.protocol import DemonstrationSource
@@ -308,6 +315,7 @@ def rollouts(
     *,
     share_env: bool = False,
     suite_features: bool = False,
+    lockstep: bool = False,
 ) -> EvalRollout:
     """``n`` episodes of ``policy`` (``act(obs, rng)`` or a callable) on the ``eval`` stream of
     ``seed`` (:func:`~basis_bench.rollouts.run_episodes`), logging ``info["lane"]`` where the
@@ -317,11 +325,24 @@ def rollouts(
     evaluation env. ``suite_features``: step in a
     :class:`~basis_bench.harness.coverage.SuiteFeatures` env, which logs every suite task's
     reward features (``step_info["suite_features"]``) for a coverage set; the episodes are the
-    same."""
+    same. ``lockstep``: step the ``n`` episodes together
+    (:func:`~basis_bench.rollouts.rollout_lockstep`, an agent's evaluation only)."""
     from basis_bench.harness.coverage import SuiteFeatures
 
-    episodes = []
     seeds = episode_seeds("eval", seed, n)
+    if lockstep:
+        if share_env or suite_features:
+            raise ValueError("lockstep evaluation is for agents: no share_env, no suite_features")
+        envs = [gym.make(env_id, task=task) for _ in seeds]
+        try:
+            episodes = rollout_lockstep(envs, policy, seeds, log_info=("lane",))
+        finally:
+            for env in envs:
+                env.close()
+        if on_episode is not None:
+            on_episode(n, n)
+        return _eval_rollout(episodes)
+    episodes = []
     env, log_info = None, ("lane",)
     if suite_features:
         env, log_info = SuiteFeatures(gym.make(env_id, task=task)), ("lane", "suite_features")
@@ -335,6 +356,10 @@ def rollouts(
     finally:
         if env is not None:
             env.close()
+    return _eval_rollout(episodes)
+
+
+def _eval_rollout(episodes: list[Episode]) -> EvalRollout:
     if all("lane" in e.step_info for e in episodes):
         return EvalRollout(episodes, [e.step_info["lane"].astype(np.int64) for e in episodes])
     return EvalRollout(episodes, None)

@@ -336,6 +336,7 @@ def run_cell(
             cell.seed,
             len(data["expert_returns"]),
             on_episode=lambda i, n: report("evaluating", i / n),
+            lockstep=spec.eval_lockstep,
         )
         summary = value_summary(data["expert_returns"], rollout.returns, data["random_returns"])
         try:

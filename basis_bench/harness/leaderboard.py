@@ -940,6 +940,7 @@ def conditions(records: list[dict], env_id: str) -> dict:
         "profiles": _distinct(r.get("profile") for r in env_records),
         "seeds": sorted({r["cell"]["seed"] for r in ok}),
         "eval_episodes": _distinct(s.get("eval_episodes") for s in settings),
+        "eval_lockstep": _distinct(bool(s.get("eval_lockstep")) for s in settings),
         "coverage": coverage,
         "coverage_transitions": transitions,
         "prior_tasks": _distinct(s.get("prior_tasks") for s in settings),
@@ -995,10 +996,14 @@ def _conditions_lines(cond: dict) -> list[str]:
         ]
     )
     seeds = cond["seeds"]
+    lockstep = {
+        (True,): "; an agent's episodes stepped together, one batched action choice per step",
+        (False, True): "; stepped together in some records, one after another in others",
+    }.get(tuple(sorted(cond["eval_lockstep"])), "")
     return [
         f"* **Profile**: {_one([p or 'custom' for p in cond['profiles']])}; **seeds**: "
         f"{len(seeds)} ({', '.join(map(str, seeds))}); **evaluation episodes** per seed: "
-        f"{_one(cond['eval_episodes'])} (the same eval-stream starts for every row).",
+        f"{_one(cond['eval_episodes'])} (the same eval-stream starts for every row{lockstep}).",
         f"* **Coverage set** (reward scores; the same transitions for every agent and reference "
         f"row of a seed): {sources}; {_one(cond['coverage_transitions'])} transitions; {scores}.",
         f"* **Copy-the-prior** candidates: {_one([', '.join(t) for t in cond['prior_tasks'] if t])}"

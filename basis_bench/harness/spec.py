@@ -167,6 +167,10 @@ class SweepSpec:
         epic_transitions: coverage transitions in EPIC's Pearson step (seeded by the run seed,
             the same rows for every agent and reference row); ``None``: all of them.
         task: the demonstrated task of every cell, one of :data:`SCORED_TASKS`.
+        eval_lockstep: step an agent's evaluation episodes together
+            (:func:`~basis_bench.rollouts.rollout_lockstep`: one batched action choice per step)
+            instead of one after another; the episodes differ only by a batched forward pass's
+            rounding, so it is a setting, and a record states it only when it is on.
         reference_reoptimise: the reference reward rows whose re-optimised value difference the
             reference measures (``None``: every row the learner can plan on: on envs whose true
             reward is a function of transitions every row, else ``constant``,
@@ -189,6 +193,7 @@ class SweepSpec:
     epic_transitions: int | None = 1024
     reference_reoptimise: tuple[str, ...] | None = None
     task: str = TEST_TASK
+    eval_lockstep: bool = False
 
     def budgets_for(self, env_id: str) -> Budgets:
         return self.budgets.get(env_id) or env_card(env_id).budgets_for("paper")
@@ -224,6 +229,7 @@ class SweepSpec:
             "prior_tasks": _listed(self.prior_tasks),
             "epic_transitions": self.epic_transitions,
             "reference_reoptimise": _listed(self.reference_reoptimise),
+            **self._lockstep(),
         }
 
     @classmethod
@@ -245,6 +251,7 @@ class SweepSpec:
             epic_transitions=data.get("epic_transitions", 1024),
             reference_reoptimise=_tupled(data.get("reference_reoptimise")),
             task=str(data.get("task", TEST_TASK)),
+            eval_lockstep=bool(data.get("eval_lockstep", False)),
         )
 
     def reference_settings(self, env_id: str, task: str = TEST_TASK) -> dict:
@@ -295,7 +302,13 @@ class SweepSpec:
             "reward_scores": reference["reward_scores"],
             "reference_reoptimise": reference["reference_reoptimise"],
             **self._pretraining_demonstrations(cell),
+            **self._lockstep(),
         }
+
+    def _lockstep(self) -> dict:
+        """``eval_lockstep`` where it is on: the records and manifests made before it existed
+        evaluate one episode after another and keep their settings hash."""
+        return {"eval_lockstep": True} if self.eval_lockstep else {}
 
     def pretraining_demo_transitions(self, agent: str, env_id: str) -> int:
         """Expert transitions per pre-training task that ``agent`` asks its suite for (its

@@ -20,6 +20,8 @@ from torch import nn
 from basis_bench.agents.baselines.losses import bc_loss
 from basis_bench.agents.basis import BasisConfig
 from basis_bench.agents.common import (
+    ActsInBatches,
+    Generators,
     NoPretraining,
     act_from_values,
     batched,
@@ -56,7 +58,7 @@ class BCConfig(AgentConfig):
     DEFAULTS_KEY: ClassVar[str] = "bc"  # per-env defaults: the env cards' agent_defaults
 
 
-class BCAgent(NoPretraining, Agent):
+class BCAgent(NoPretraining, ActsInBatches, Agent):
     """Behavioural cloning (see the module docstring). Registered as ``bc``."""
 
     name: ClassVar[str] = "bc"
@@ -101,10 +103,7 @@ class BCAgent(NoPretraining, Agent):
             raise RuntimeError(f"{self.name}: call fit(problem) first")
         return batched(self.net, obs)
 
-    def act(self, obs, rng: np.random.Generator) -> int:
-        return int(self.act_batch(np.asarray(obs)[None], rng)[0])
-
-    def act_batch(self, obs, rng: np.random.Generator) -> np.ndarray:
+    def act_batch(self, obs, rng: Generators) -> np.ndarray:
         return act_from_values(self.logits(obs), self.config.act_greedy, 1.0, rng)
 
     def reward(self, obs, actions, next_obs) -> None:

@@ -44,6 +44,8 @@ from torch import nn
 from basis_bench.agents.baselines.losses import implicit_reward, iq_learn_terms
 from basis_bench.agents.basis import BasisConfig
 from basis_bench.agents.common import (
+    ActsInBatches,
+    Generators,
     NoPretraining,
     act_from_values,
     batched,
@@ -120,7 +122,7 @@ class IQLearnOfflineConfig(IQLearnConfig):
     ONLINE: ClassVar[bool] = False
 
 
-class IQLearnAgent(NoPretraining, Agent):
+class IQLearnAgent(NoPretraining, ActsInBatches, Agent):
     """IQ-Learn (see the module docstring). Registered as ``iq-learn``."""
 
     name: ClassVar[str] = "iq-learn"
@@ -287,10 +289,7 @@ class IQLearnAgent(NoPretraining, Agent):
             raise RuntimeError(f"{self.name}: call fit(problem) first")
         return batched(self.net, obs)
 
-    def act(self, obs, rng: np.random.Generator) -> int:
-        return int(self.act_batch(np.asarray(obs)[None], rng)[0])
-
-    def act_batch(self, obs, rng: np.random.Generator) -> np.ndarray:
+    def act_batch(self, obs, rng: Generators) -> np.ndarray:
         return act_from_values(self.q_values(obs), self.config.act_greedy, self.config.alpha, rng)
 
     def reward(self, obs, actions, next_obs) -> np.ndarray:

@@ -40,6 +40,8 @@ from torch import nn
 from basis_bench.agents.baselines.losses import iql_losses
 from basis_bench.agents.basis import BasisConfig
 from basis_bench.agents.common import (
+    ActsInBatches,
+    Generators,
     NoPretraining,
     batched,
     build_action_nets,
@@ -91,7 +93,7 @@ class IQLConfig(AgentConfig):
             raise ValueError(f"readout={self.readout!r}; valid: {', '.join(READOUTS)}")
 
 
-class IQLAgent(NoPretraining, Agent):
+class IQLAgent(NoPretraining, ActsInBatches, Agent):
     """Deep inverse Q-learning (see the module docstring). Registered as ``iql``."""
 
     name: ClassVar[str] = "iql"
@@ -211,10 +213,7 @@ class IQLAgent(NoPretraining, Agent):
         nets = self._require()
         return batched(lambda o: nets["reward"](o) + nets["shifted_q"](o), obs)
 
-    def act(self, obs, rng: np.random.Generator) -> int:
-        return int(self.act_batch(np.asarray(obs)[None], rng)[0])
-
-    def act_batch(self, obs, rng: np.random.Generator) -> np.ndarray:
+    def act_batch(self, obs, rng: Generators) -> np.ndarray:
         """The greedy action (``rng`` is not used: the policy is deterministic)."""
         return self.action_values(obs).argmax(1)
 
