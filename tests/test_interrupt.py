@@ -145,7 +145,7 @@ thing = Thing()
 ref = weakref.ref(thing, lambda _: signal.raise_signal(signal.SIGTERM))
 try:
     del thing  # the callback runs here: the SIGTERM's SystemExit cannot leave it
-    time.sleep(10)
+    time.sleep(60)
 finally:
     print("cleaned up", flush=True)
 """
@@ -162,8 +162,9 @@ def test_a_pool_worker_ends_on_a_sigterm_that_lands_in_a_finalizer():
         env=dict(os.environ, PYTHONPATH=str(REPO)),
         capture_output=True,
         text=True,
-        timeout=30,
+        timeout=120,
     )
     assert done.returncode == 128 + signal.SIGTERM, done.stdout + done.stderr
     assert done.stdout.strip() == "cleaned up" and done.stderr == "", done.stderr
-    assert time.perf_counter() - start < 8  # not the 10 s sleep
+    # not the 60 s sleep (the bound leaves room for the import on a loaded machine: 9.6 s seen)
+    assert time.perf_counter() - start < 45
