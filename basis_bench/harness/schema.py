@@ -210,6 +210,8 @@ RECORD_SCHEMA = {
                     "heldout_episodes": {"type": "integer", "minimum": 1},
                     "task": {"type": "object"},
                     "epic": {"type": "boolean"},
+                    # present (true) only in records whose agent episodes were stepped together
+                    "eval_lockstep": {"const": True},
                 },
             },
             "settings_sha256": SHA256,
