@@ -403,12 +403,17 @@ def test_leaderboard_command_writes_readme_csv_and_plots(tmp_path, agent_file):
 
 
 def test_lockstep_evaluation_is_a_setting_stated_only_where_it_is_on():
-    """The quick profile evaluates in lockstep; a spec without it keeps the settings (and the
-    manifest) it had before the setting existed, so the paper records stay current."""
+    """A spec without lockstep keeps the settings (and the manifest) it had before the setting
+    existed, so the committed records stay current."""
     from basis_bench.harness.profiles import PROFILES
     from basis_bench.harness.spec import Cell
 
-    assert PROFILES["quick"].eval_lockstep and not PROFILES["paper"].eval_lockstep
+    assert not any(p.eval_lockstep for p in PROFILES.values())  # their records: one at a time
+    from basis_bench.cli import build_parser
+    from basis_bench.harness.cli import build_spec
+
+    args = ["run", "--profile", "quick", "--eval-lockstep"]
+    assert build_spec(build_parser().parse_args(args))[0].eval_lockstep
     cell = Cell("bc", FRUIT, "test", 100, 0)
     plain = SweepSpec(agents=("bc",), envs=(FRUIT,), demos=(100,), seeds=(0,))
     lockstep = SweepSpec(**{**vars(plain), "eval_lockstep": True})

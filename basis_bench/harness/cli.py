@@ -98,6 +98,12 @@ def add_harness_commands(commands: argparse._SubParsersAction) -> None:
     )
     run.add_argument("--no-epic", action="store_true", help="skip the EPIC distance")
     run.add_argument(
+        "--eval-lockstep",
+        action="store_true",
+        help="step an agent's evaluation episodes together (one batched action choice per step; "
+        "a setting: records made without it are other settings)",
+    )
+    run.add_argument(
         "--coverage-episodes",
         type=positive_int,
         help="episodes of each coverage source, the reward scores' transitions (profile's)",
@@ -336,7 +342,7 @@ def build_spec(args: argparse.Namespace):
         profile=profile_name,
         agent_configs=dict(profile.agent_configs) if profile else {},
         task=args.task or (profile.task if profile else "test"),
-        eval_lockstep=profile.eval_lockstep if profile else False,
+        eval_lockstep=args.eval_lockstep or (profile.eval_lockstep if profile else False),
         **_reference_options(profile, args),
     )
     spec.check()

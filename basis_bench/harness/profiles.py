@@ -11,9 +11,7 @@ fruit-5seed-online  IQ-Learn (online) alone                 BasisFruit-v1  5    
 ==================  ======================================  =============  =====  ================
 
 ``smoke`` is the CI run (minutes), ``quick`` the README's main job (under 15 minutes on 2 cores,
-then it prints the leaderboard; it evaluates an agent's 5 episodes in lockstep, one batched
-action choice per step, where the other profiles step them one after another: the records of
-``paper`` were made so), ``paper`` the paper's figures (demonstration counts on a log
+then it prints the leaderboard), ``paper`` the paper's figures (demonstration counts on a log
 scale from 100 to 10,000 transitions, 10 seeds, the default budgets; ``--plan`` projects its
 hours). Counts below 100 transitions are left out to fit the profile on 2 cores: they
 would add 80% more cells (docs/decisions.md, 2026-12-19); ``--demos 1,3,10,30`` runs them.
@@ -119,7 +117,8 @@ class Profile:
     task: str = "test"
     """The demonstrated task: ``test`` (scoring) or ``val`` (choosing settings)."""
     eval_lockstep: bool = False
-    """Evaluate an agent's episodes together (:class:`~basis_bench.harness.spec.SweepSpec`)."""
+    """Evaluate an agent's episodes together (:class:`~basis_bench.harness.spec.SweepSpec`); off
+    in every profile so far: their committed records were evaluated one episode at a time."""
 
     def budgets_for(self, env_id: str) -> Budgets:
         """This profile's budgets on ``env_id``: the env card's for the profile's name (its
@@ -160,7 +159,6 @@ PROFILES: Mapping[str, Profile] = MappingProxyType(
             epic=True,
             epic_transitions=512,
             print_leaderboard=True,
-            eval_lockstep=True,
         ),
         "paper": Profile(
             name="paper",
