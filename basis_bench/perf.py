@@ -555,7 +555,7 @@ def reoptimise_driving(scale: float = 1.0, seed: int = 0) -> list[Comparison]:
 
 # ---------------------------------------------------------------------- evaluation
 EVAL_EPISODES = 5
-"""Evaluation episodes of each agent per timing (at ``--scale 1``): the quick profile's."""
+"""Evaluation episodes of each agent per timing (at ``--scale 1``): as many as quick's cells."""
 
 EVAL_FIT_STEPS = 20
 """IRL gradient steps of the agents timed: acting costs the same whatever the weights."""
@@ -564,8 +564,8 @@ EVAL_FIT_STEPS = 20
 def evaluation(scale: float = 1.0, seed: int = 0) -> list[Comparison]:
     """Each built-in agent's evaluation on Fruit, in episodes per second: one episode after
     another (:func:`~basis_bench.rollouts.rollout`, as the paper profile evaluates) against the
-    episodes stepped together (:func:`~basis_bench.rollouts.rollout_lockstep`, the quick
-    profile's ``eval_lockstep``), on the same eval-stream seeds; the fastest of two interleaved
+    episodes stepped together (:func:`~basis_bench.rollouts.rollout_lockstep`, a sweep's
+    ``eval_lockstep`` setting), on the same eval-stream seeds; the fastest of two interleaved
     rounds, torch on one thread. The agents are fitted for :data:`EVAL_FIT_STEPS` steps on 1,000
     expert demonstrations from their untrained networks."""
     with _torch_threads(1):

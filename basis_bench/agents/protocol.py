@@ -15,7 +15,7 @@ then
    next_obs)``), or ``None`` when it has none (``has_reward = False``, e.g. behavioural cloning);
 5. **acts**: ``agent.act(obs, rng) -> int`` on the task's plain observation (and, optionally
    batched, ``act_batch(obs, rng)`` on many, ``act_each(obs, rngs)`` on many with one
-   generator per row: the harness evaluates episodes in lockstep through the latter).
+   generator per row: a sweep with ``eval_lockstep`` evaluates through the latter).
 
 The harness, not the agent, owns budgets, seeds and evaluation: the handles count every
 environment step against their budget and raise :class:`BudgetExceededError` past it.
@@ -337,8 +337,9 @@ class Agent:
 
     def act_each(self, obs, rngs: Sequence[np.random.Generator]) -> np.ndarray:
         """One action per row of ``obs``, row ``i`` chosen as ``act(obs[i], rngs[i])`` would
-        choose it: the harness evaluates several episodes in lockstep through it, each with its
-        own generator. Default: :meth:`act` on each row; override it to batch the forward pass."""
+        choose it: a sweep with ``eval_lockstep`` evaluates several episodes together through
+        it, each with its own generator. Default: :meth:`act` on each row; override it to batch
+        the forward pass."""
         return np.array([self.act(o, r) for o, r in zip(obs, rngs, strict=True)], dtype=np.int64)
 
     def reward(self, obs, actions, next_obs) -> np.ndarray | None:
