@@ -4,6 +4,7 @@ partial record, says what is left and how to resume, and the same command comple
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shlex
 import shutil
@@ -17,9 +18,19 @@ import pytest
 import toy_env
 from test_harness import FRUIT, REPO
 
+from basis_bench.budgets import IRL_EARLY_STOPPING
 from basis_bench.cli import main
 from basis_bench.envs import register_env
-from basis_bench.harness.costs import PHASES, Plan, calibrate, load_costs, plan
+from basis_bench.harness.costs import (
+    PHASES,
+    Plan,
+    calibrate,
+    check_against_records,
+    load_costs,
+    plan,
+    print_plan,
+    stopped_steps,
+)
 from basis_bench.harness.evaluate import Paths
 from basis_bench.harness.preparation import Unit, preparation_units
 from basis_bench.harness.records import read_record
@@ -310,6 +321,15 @@ def test_the_plan_projects_the_rest_of_a_sweep_from_its_own_records(toy_costs, t
         record = read_record(next(sweep.rglob(f"cells/*/bc--*n{n}--s0.json")))
         cell = next(c for c in longer.cells() if c.seed == 1 and c.n_demos == n)
         assert planned.cells[cell.cell_id]["irl"] == pytest.approx(record["timing"]["fit_cpu_s"])
+    # --plan checks the unit costs on the records: measured against projected, per phase.
+    check = check_against_records(spec, Paths(sweep, root), load_costs(root))
+    records = [read_record(path) for path in sweep.rglob("cells/*/bc--*.json")]
+    assert list(check) == list(PHASES[2:]) and len(records) == 2
+    assert check["irl"][0] == pytest.approx(sum(r["timing"]["fit_cpu_s"] for r in records))
+    assert check["irl"][1] > 0 and max(check["pretraining"]) < 0.1  # bc does not pre-train
+    console = Console(record=True, width=200)
+    print_plan(planned, longer, load_costs(root), console, check)
+    assert "the unit costs against this sweep's records" in console.export_text()
 
 
 def test_the_plan_counts_mt_irls_shared_pretraining_datasets_once_per_env(tmp_path):
@@ -318,3 +338,70 @@ def test_the_plan_counts_mt_irls_shared_pretraining_datasets_once_per_env(tmp_pa
     spec = SweepSpec(("mt-irl", "bc"), ("BasisFruit-v1",), (20,), (0, 1, 2), epic=False)
     planned = plan(spec, Paths(tmp_path / "sweep", tmp_path), load_costs(), to_do=spec.cells())
     assert planned.envs["BasisFruit-v1"]["datasets"] == 3 + 3
+
+
+def _costs_with(agent_units: dict, learner_s: float) -> dict:
+    """Unit costs of one agent on Fruit (nothing else measured)."""
+    units = {
+        "pretrain_step_s": 0.0,
+        "pretrain_fixed_s": 0.0,
+        "irl_step_s": {"32": 0.01, "256": 0.02},
+        "eval_episode_s": 0.1,
+        **agent_units,
+    }
+    env = {"expert_episode_s": 1.0, "expert_episode_steps": 256.0, "random_episode_s": 0.1}
+    return {
+        "envs": {"BasisFruit-v1": {**env, "learner_episode_s": learner_s}},
+        "agents": {"BasisFruit-v1": {"bc": units}},
+    }
+
+
+def test_a_re_optimisation_episode_costs_at_least_the_true_rewards_learner(tmp_path):
+    """The calibration's barely trained rewards make a cheap learner; a reward agent's episode
+    is planned at the true reward's learner episode at least, and more where it measured more;
+    an agent without a reward re-optimises nothing."""
+    spec = SweepSpec(("bc",), ("BasisFruit-v1",), (1_000,), (0,), epic=False)
+    paths = Paths(tmp_path / "sweep", tmp_path)
+    for calibrated, learner, expected in ((0.05, 0.8, 0.8), (1.5, 0.8, 1.5), (0.0, 0.8, 0.0)):
+        costs = _costs_with({"reoptimise_episode_s": calibrated}, learner)
+        planned = plan(spec, paths, costs, to_do=spec.cells())
+        (phases,) = planned.cells.values()
+        assert phases["reoptimisation"] == pytest.approx(spec.eval_episodes * expected)
+
+
+def _stopped_record(root: Path, sweep: str, agent: str, n: int, steps: int, best) -> None:
+    from basis_bench.io import atomic_write_json
+
+    rule = dataclasses.asdict(IRL_EARLY_STOPPING)
+    record = {
+        "status": "ok",
+        "cell": {"agent": agent, "env_id": "E", "n_demos": n, "seed": 0, "task": "test"},
+        "budgets": {"irl_early_stopping": rule, "irl_gradient_steps": 1_000},
+        "budgets_used": {"irl_gradient_steps": steps, "irl_best_step": best},
+    }
+    atomic_write_json(root / sweep / "cells" / "E" / f"{agent}--n{n}--s{steps}.json", record)
+
+
+def test_irl_is_planned_at_the_steps_early_stopping_used_in_the_other_sweeps(tmp_path):
+    """Early-stopped records of the same agent under the results root give the steps (the
+    median, at the nearest count); the sweep's own records, runs to the cap (no best step) and
+    a single demonstration episode do not."""
+    for steps in (100, 200, 900):
+        _stopped_record(tmp_path, "other", "bc", 3_000, steps, best=steps - 100)
+    _stopped_record(tmp_path, "other", "bc", 300, 1_000, best=None)  # nothing held out
+    _stopped_record(tmp_path, "sweep", "bc", 3_000, 10, best=5)  # the sweep's own
+    spec = SweepSpec(("bc",), ("BasisFruit-v1",), (100, 300, 1_000, 10_000), (0,), epic=False)
+    paths = Paths(tmp_path / "sweep", tmp_path)
+    stopped = stopped_steps(paths)
+    assert [sorted(v) for v in stopped.values()] == [[100, 200, 900]]
+    costs = _costs_with({"reoptimise_episode_s": 0.0}, 0.0)
+    planned = plan(spec, paths, costs, to_do=spec.cells(), stopped=stopped)
+    irl = {c.n_demos: planned.cells[c.cell_id]["irl"] for c in spec.cells()}
+    cap = spec.budgets_for("BasisFruit-v1").irl_gradient_steps
+    assert irl[100] == pytest.approx(cap * (0.01 + 0.01 * 68 / 224))  # under one episode
+    assert irl[1_000] == pytest.approx(200 * 0.02)  # 3,000 is the nearest count; flat past 256
+    assert irl[10_000] == pytest.approx(200 * 0.02)
+    assert irl[300] == pytest.approx(200 * 0.02)
+    alone = plan(spec, paths, costs, to_do=spec.cells(), stopped={})
+    assert all(alone.cells[c.cell_id]["irl"] == pytest.approx(cap * 0.02) for c in spec.cells()
+               if c.n_demos > 256)  # fmt: skip

@@ -488,7 +488,13 @@ def _print_left(result, limit: str, sweep_dir: Path, console: Console) -> None:
 
 def _plan_or_calibrate(args, spec, sweep_dir: Path, console: Console) -> int:
     """``--calibrate`` (measure the unit costs, then plan) and ``--plan`` (print, write nothing)."""
-    from basis_bench.harness.costs import calibrate, load_costs, plan, print_plan
+    from basis_bench.harness.costs import (
+        calibrate,
+        check_against_records,
+        load_costs,
+        plan,
+        print_plan,
+    )
     from basis_bench.harness.evaluate import Paths
     from basis_bench.harness.sweep import check_sweep, plan_sweep
 
@@ -499,7 +505,8 @@ def _plan_or_calibrate(args, spec, sweep_dir: Path, console: Console) -> int:
     costs = load_costs(args.results)
     paths = Paths(sweep_dir, args.results)
     to_do = [cell for cell, _ in plan_sweep(spec, sweep_dir, check=False)[0]]
-    print_plan(plan(spec, paths, costs, args.workers, to_do=to_do), spec, costs, console)
+    planned = plan(spec, paths, costs, args.workers, to_do=to_do)
+    print_plan(planned, spec, costs, console, check_against_records(spec, paths, costs))
     return 0
 
 

@@ -26,9 +26,18 @@ that agent's unit costs:
   BASIS's do, and cost more per update over the first tens of thousands of steps, so the
   mean cost per step of one short pre-training undercounts a long one's updates);
 * IRL: gradient steps x seconds per step at the cell's demonstration count (interpolated
-  between the calibrated counts, flat beyond them);
+  between the calibrated counts, flat beyond them). The steps: the budget's cap where early
+  stopping cannot stop (no rule, or a single demonstration episode), else the median that the
+  agent used at the nearest count in the early-stopped records of the other sweeps under the
+  results root (same rule; :func:`stopped_steps`), else the cap;
 * re-optimisation and evaluation: episodes x seconds per episode (evaluation holds the reward
-  scores and the rest of the cell).
+  scores and the rest of the cell). An agent's re-optimisation episode costs at least the
+  learner's episode on the true reward: the calibration's rewards are barely trained, so its
+  learner crashes early on the driving envs and picks few fruits on Fruit (fewer re-plans),
+  where a trained reward's learner drives and picks as the true reward's does.
+
+Once a sweep has records, ``--plan`` also prints the unit costs' projection of the cells done
+against their measured CPU seconds, phase by phase (:func:`check_against_records`).
 
 The unit costs are CPU seconds (``time.process_time``, every job being single-threaded), so a
 calibration on a busy machine still measures them. The sweep runs batch after batch of seeds,
@@ -45,6 +54,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import json
 import math
 import os
 import platform
@@ -72,6 +82,7 @@ __all__ = [
     "PHASES",
     "Plan",
     "calibrate",
+    "check_against_records",
     "load_costs",
     "cpu_share",
     "plan",
@@ -281,6 +292,41 @@ def _irl_step_s(points: dict, n: int) -> float:
     return float(np.interp(n, counts, values))
 
 
+def stopped_steps(paths: Paths) -> dict[tuple, list[int]]:
+    """``(agent, count, rule) -> [IRL steps used]`` of the early-stopped ``ok`` records of the
+    other sweeps under the results root (``rule``: the early-stopping settings, as JSON)."""
+    out: dict[tuple, list[int]] = defaultdict(list)
+    for path in sorted(paths.root.glob("*/cells/*/*.json")):
+        if path.parents[2] == paths.sweep_dir:
+            continue
+        try:
+            record = read_json(path)
+            used, cell = record.get("budgets_used") or {}, record["cell"]
+            if record.get("status") != "ok" or used.get("irl_best_step") is None:
+                continue
+            rule = json.dumps(record["budgets"]["irl_early_stopping"], sort_keys=True)
+            out[(cell["agent"], int(cell["n_demos"]), rule)].append(int(used["irl_gradient_steps"]))
+        except (RecordError, OSError, KeyError, TypeError, ValueError):
+            continue
+    return out
+
+
+def _irl_steps(
+    budget: Budgets, agent: str, n: int, episode_steps: float | None, stopped: dict
+) -> int:
+    """The IRL gradient steps a cell is planned at (see the module docstring)."""
+    cap = budget.irl_gradient_steps or 1_000
+    rule = budget.irl_early_stopping
+    if rule is None or episode_steps is None or n <= episode_steps:
+        return cap  # no rule, or a single episode: nothing is held out
+    key = json.dumps(dataclasses.asdict(rule), sort_keys=True)
+    counts = [count for a, count, r in stopped if (a, r) == (agent, key)]
+    if not counts:
+        return cap
+    nearest = min(counts, key=lambda c: abs(math.log(c) - math.log(n)))
+    return min(cap, int(np.median(stopped[(agent, nearest, key)])))
+
+
 @dataclasses.dataclass
 class Plan:
     """Seconds per phase: ``envs[env]`` (demonstrations, references) and ``agents[(env, agent)]``
@@ -378,9 +424,12 @@ def _pretrain_cached(spec: SweepSpec, paths: Paths, agent: str, env_id: str, see
         return False
 
 
-def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, *, to_do) -> Plan:
+def plan(
+    spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, *, to_do, stopped=None
+) -> Plan:
     """The plan of ``to_do``, the cells of ``spec`` to run under ``paths.sweep_dir`` (those
-    without a valid record: :func:`~basis_bench.harness.sweep.plan_sweep`)."""
+    without a valid record: :func:`~basis_bench.harness.sweep.plan_sweep`); ``stopped``: the
+    IRL steps of :func:`stopped_steps` (default: those under ``paths.root``)."""
     from basis_bench.demos import default_dataset_id
     from basis_bench.harness.data import demo_dataset_id, expert_description
 
@@ -407,6 +456,7 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, *, to_do)
         groups[cell.group].append(cell)
     measured = measured_phases(spec, paths)
     result.measured = sorted({(e, a) for a, e, _ in measured})
+    stopped = stopped_steps(paths) if stopped is None else stopped
     for (agent, env_id, _task, seed), cells in groups.items():
         row = result.agents[(env_id, agent)]
         units = costs.get("agents", {}).get(env_id, {}).get(agent)
@@ -436,9 +486,13 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, *, to_do)
                     phases["pretraining"] = units.get("pretrain_fixed_s", 0.0) + (
                         budget.pretrain_env_steps * units["pretrain_step_s"]
                     )
-                steps = budget.irl_gradient_steps or 1_000
+                episode_steps = costs.get("envs", {}).get(env_id, {}).get("expert_episode_steps")
+                steps = _irl_steps(budget, agent, cell.n_demos, episode_steps, stopped)
                 phases["irl"] = steps * _irl_step_s(units["irl_step_s"], cell.n_demos)
-                phases["reoptimisation"] = spec.eval_episodes * units["reoptimise_episode_s"]
+                reoptimise_s = units["reoptimise_episode_s"]
+                if reoptimise_s > 0:  # at least the true reward's learner (module docstring)
+                    reoptimise_s = max(reoptimise_s, learner_episode_s(costs, env_id))
+                phases["reoptimisation"] = spec.eval_episodes * reoptimise_s
                 phases["evaluation"] = spec.eval_episodes * units["eval_episode_s"]
             result.cells[cell.cell_id] = phases
             for phase, seconds in phases.items():
@@ -497,6 +551,53 @@ def plan(spec: SweepSpec, paths: Paths, costs: dict, workers: int = 1, *, to_do)
     return result
 
 
+def learner_episode_s(costs: dict, env_id: str) -> float:
+    """CPU seconds of one episode of the re-optimising learner on ``env_id``'s true reward."""
+    return float(costs.get("envs", {}).get(env_id, {}).get("learner_episode_s", 0.0))
+
+
+def check_against_records(spec: SweepSpec, paths: Paths, costs: dict) -> dict | None:
+    """The unit costs checked on the sweep's ``ok`` records: ``{phase: (measured, projected)}``
+    CPU seconds of the cells done (pre-training, IRL, re-optimisation, evaluation), the
+    projection made as if nothing were cached or measured (the other sweeps' IRL steps under
+    the results root still count); ``None`` without records."""
+    done = list(_ok_records(spec, paths))
+    if not done:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        bare = Paths(Path(tmp) / "sweep", tmp)  # nothing cached, no records
+        projected = plan(
+            spec, bare, costs, to_do=[c for c, _ in done], stopped=stopped_steps(paths)
+        )
+    measured = measured_cell_phases(record for _, record in done)
+    return {
+        phase: (
+            sum(m[phase] for m in measured),
+            sum(projected.cells[cell.cell_id][phase] for cell, _ in done),
+        )
+        for phase in PHASES[2:]
+    }
+
+
+def measured_cell_phases(records) -> list[dict[str, float]]:
+    """Each record's CPU seconds per cell phase (pre-training: 0 where the state was cached)."""
+    out = []
+    for record in records:
+        t = record.get("timing", {})
+        pretrain, fit, reoptimise = (_cpu(t, p) for p in ("pretrain", "fit", "reoptimise"))
+        if t.get("pretrain_cached"):  # loading a cached state is evaluation's, not training
+            pretrain = 0.0
+        out.append(
+            {
+                "pretraining": pretrain,
+                "irl": fit,
+                "reoptimisation": reoptimise,
+                "evaluation": max(_cpu(t, "") - pretrain - fit - reoptimise, 0.0),
+            }
+        )
+    return out
+
+
 def _ok_records(spec: SweepSpec, paths: Paths):
     """``(cell, record)`` of each of the sweep's cells with a readable ``ok`` record."""
     for cell in spec.cells():
@@ -512,20 +613,9 @@ def measured_phases(spec: SweepSpec, paths: Paths) -> dict[tuple, dict[str, floa
     """``(agent, env, count) -> CPU seconds per phase``, the median over the sweep's ``ok``
     records of that cell's seeds (pre-training: the records that pre-trained, else 0)."""
     per_cell: dict[tuple, list[dict]] = defaultdict(list)
-    for cell, record in _ok_records(spec, paths):
-        t = record.get("timing", {})
-        pretrain, fit, reoptimise = (_cpu(t, p) for p in ("pretrain", "fit", "reoptimise"))
-        cpu = _cpu(t, "")
-        if t.get("pretrain_cached"):  # loading a cached state is evaluation's, not training
-            pretrain = 0.0
-        per_cell[(cell.agent, cell.env_id, cell.n_demos)].append(
-            {
-                "pretraining": pretrain,
-                "irl": fit,
-                "reoptimisation": reoptimise,
-                "evaluation": max(cpu - pretrain - fit - reoptimise, 0.0),
-            }
-        )
+    done = list(_ok_records(spec, paths))
+    for (cell, _), phases in zip(done, measured_cell_phases(r for _, r in done)):
+        per_cell[(cell.agent, cell.env_id, cell.n_demos)].append(phases)
     out = {}
     for key, phases in per_cell.items():
         trained = [p["pretraining"] for p in phases if p["pretraining"] > 0]
@@ -558,8 +648,11 @@ def _hours(seconds: float) -> str:
     return f"{seconds / 3600:.2f} h"
 
 
-def print_plan(result: Plan, spec: SweepSpec, costs: dict, console: Console) -> None:
-    """The plan's tables: per env and agent, then per phase."""
+def print_plan(
+    result: Plan, spec: SweepSpec, costs: dict, console: Console, check: dict | None = None
+) -> None:
+    """The plan's tables: per env and agent, then per phase; with ``check``
+    (:func:`check_against_records`), the unit costs against the sweep's records."""
     table = Table(title="cells and what is cached", title_justify="left")
     for column in ("env", "agent", "cells", "to do", "pre-trained cached", *PHASES[2:]):
         table.add_column(column, justify="left" if column in ("env", "agent") else "right")
@@ -611,12 +704,28 @@ def print_plan(result: Plan, spec: SweepSpec, costs: dict, console: Console) -> 
         console.print(
             f"projected from this sweep's own records (median CPU seconds per phase): {names}"
         )
+    if check:
+        _print_check(check, console)
     if result.missing:
         names = ", ".join(f"{agent} on {env}" for env, agent in sorted(set(result.missing)))
         console.print(
             f"[yellow]note:[/yellow] no unit costs for {names}: counted as 0 s "
             "(measure them with --calibrate)"
         )
+
+
+def _print_check(check: dict, console: Console) -> None:
+    table = Table(
+        title="the unit costs against this sweep's records (the cells done, CPU hours)",
+        title_justify="left",
+    )
+    for column in ("phase", "measured", "unit costs' projection", "projection / measured"):
+        table.add_column(column, justify="left" if column == "phase" else "right")
+    rows = [*check.items(), ("total", tuple(map(sum, zip(*check.values()))))]
+    for phase, (measured, projected) in rows:
+        ratio = f"{projected / measured:.2f}" if measured > 0 else "-"
+        table.add_row(phase, f"{measured / 3600:.3f}", f"{projected / 3600:.3f}", ratio)
+    console.print(table)
 
 
 # ---------------------------------------------------------------------- the time limit
