@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
+import platform
 
 from basis_bench.version import __version__
 
@@ -29,3 +31,24 @@ def package_versions() -> dict[str, str | None]:
     if versions["basis-bench"] is None:  # running from a source tree that is not installed
         versions["basis-bench"] = __version__
     return versions
+
+
+@functools.cache
+def cpu_description() -> dict[str, str | None]:
+    """The CPU a number was computed on: its model name and torch's CPU capability (the vector
+    kernels it dispatches to, e.g. ``AVX2``, ``AVX512``). Training gives the same floats on
+    CPUs that agree on both, not across them: their kernels round differently."""
+    model = None
+    try:
+        with open("/proc/cpuinfo") as cpuinfo:
+            names = (line.split(":", 1)[1] for line in cpuinfo if line.startswith("model name"))
+            model = next(names, "").strip()
+    except OSError:
+        pass
+    try:
+        import torch
+
+        capability = str(torch.backends.cpu.get_cpu_capability())
+    except (ImportError, AttributeError):
+        capability = None
+    return {"model": model or platform.processor() or None, "torch_capability": capability}

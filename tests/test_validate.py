@@ -155,6 +155,7 @@ def test_recompute_passes_an_untouched_sweep_and_fails_a_consistent_forgery(swee
         m["imitation_value_difference"] -= 1.0 / len(m["agent_returns"])
         expert, random = m["expert_return"], m["random_return"]
         m["normalised_score"] = (m["agent_return"] - random) / (expert - random)
+        record["provenance"]["cpu"] = {"model": "Another CPU", "torch_capability": "AVX512"}
 
     forged = cell_file(copy, "basis")
     edit(forged, forge)
@@ -166,6 +167,19 @@ def test_recompute_passes_an_untouched_sweep_and_fails_a_consistent_forgery(swee
     assert code == 1
     assert f"{forged.stem}: recomputed, it differs from its record" in text
     assert "metrics.agent_returns[0]" in text and "metrics.agent_return " in text
+    words = " ".join(text.split())  # the console wraps long lines
+    assert "(the record was made on another CPU: Another CPU, torch AVX512; this one: " in words
+
+
+def test_a_recomputed_difference_names_the_cpus_when_they_differ():
+    from basis_bench.harness.recompute import _other_cpu
+    from basis_bench.provenance import cpu_description
+
+    here = {"cpu": cpu_description()}
+    assert _other_cpu(here, here) == ""
+    assert "does not name its CPU" in _other_cpu({}, here)  # records before 2026-12-23
+    other = {"cpu": {**cpu_description(), "torch_capability": "AVX512_BF16"}}
+    assert "made on another CPU" in _other_cpu(other, here)
 
 
 def test_recompute_refuses_a_dataset_that_is_not_the_records(sweep, tmp_path):

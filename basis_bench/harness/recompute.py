@@ -15,6 +15,10 @@ cells (all of them without ``K``) this:
    the record, numbers to :data:`~basis_bench.harness.consistency.REL_TOL` relative (float
    printing), and names the cell and the field of each difference.
 
+Bit-identical numbers need the same kind of CPU too: torch's kernels round differently on
+other vector units (its CPU capability, e.g. AVX2 against AVX512) and other CPU models, so a
+difference says which CPU each side ran on (``provenance.cpu``, recorded since 2026-12-23).
+
 It runs the agents' code (the installed agent of each record's ``agent.spec``): use it on
 agents you trust. Nothing is written under the results folder. Timing, dates, provenance and
 whether the pre-training was cached differ between runs by nature and are not compared.
@@ -165,7 +169,21 @@ def _rerun(candidate: Candidate, paths: Paths, say) -> str | None:
     recorded = (candidate.record["provenance"].get("agent_code") or {}).get("sha256")
     if recorded and recorded != fresh["provenance"]["agent_code"]["sha256"]:
         text += " (the record was made with other agent code than the installed one)"
-    return text
+    return text + _other_cpu(candidate.record["provenance"], fresh["provenance"])
+
+
+def _other_cpu(recorded: dict, fresh: dict) -> str:
+    """A note where the record's CPU is not this one (or unnamed): training rounds differently
+    on another CPU, so its numbers differ without any other cause."""
+    mine = fresh.get("cpu") or {}
+    theirs = recorded.get("cpu")
+    here = f"{mine.get('model')}, torch {mine.get('torch_capability')}"
+    if theirs is None:
+        return f" (the record does not name its CPU; this one: {here})"
+    if theirs != mine:
+        there = f"{theirs.get('model')}, torch {theirs.get('torch_capability')}"
+        return f" (the record was made on another CPU: {there}; this one: {here})"
+    return ""
 
 
 def _differences(record: dict, fresh: dict) -> list[str]:

@@ -78,7 +78,7 @@ from basis_bench.harness.schema import schema_problems
 from basis_bench.harness.spec import Cell
 from basis_bench.io import JSONFileError
 from basis_bench.io import read_json as read_json_file
-from basis_bench.provenance import package_versions
+from basis_bench.provenance import cpu_description, package_versions
 from basis_bench.version import __version__
 
 __all__ = [
@@ -190,6 +190,7 @@ def provenance() -> dict:
         "git_revision": git_revision(),
         "python": sys.version.split()[0],
         "platform": platform.platform(),
+        "cpu": cpu_description(),
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "agent_code": None,
     }

@@ -174,10 +174,17 @@ PROVENANCE = _object(
         "git_revision": {"type": ["string", "null"]},
         "python": {"type": "string"},
         "platform": {"type": "string"},
+        "cpu": _object(
+            {
+                "model": {"type": ["string", "null"]},
+                "torch_capability": {"type": ["string", "null"]},
+            }
+        ),
         "created": {"type": "string", "pattern": r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ$"},
         "agent_code": _nullable(AGENT_CODE),
     },
-    # agent_code: absent in records made before 2026-12-15 (validate warns).
+    # agent_code: absent in records made before 2026-12-15 (validate warns); cpu: absent in
+    # records made before 2026-12-23.
     required=("package_versions", "git_revision", "python", "platform", "created"),
 )
 
