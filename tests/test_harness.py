@@ -272,7 +272,7 @@ def test_sigkill_mid_sweep_then_rerun_completes_it(tmp_path, agent_file):
     ]
     sweep = results / "kill"
     process = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.time() + 60
+    deadline = time.time() + 240  # until 2 records; a loaded machine needs longer
     while time.time() < deadline and len(_records(sweep)) < 2:
         time.sleep(0.05)
     process.send_signal(signal.SIGKILL)
