@@ -33,11 +33,16 @@ def package_versions() -> dict[str, str | None]:
     return versions
 
 
-@functools.cache
 def cpu_description() -> dict[str, str | None]:
     """The CPU a number was computed on: its model name and torch's CPU capability (the vector
-    kernels it dispatches to, e.g. ``AVX2``, ``AVX512``). Training gives the same floats on
-    CPUs that agree on both, not across them: their kernels round differently."""
+    kernels it dispatches to, e.g. ``AVX2``, ``AVX512``). The same code and seed gave other
+    floats on another CPU (``docs/decisions.md``, 2026-12-23), so bit-identical numbers are
+    expected only where both agree."""
+    return dict(_cpu_description())
+
+
+@functools.cache
+def _cpu_description() -> dict[str, str | None]:
     model = None
     try:
         with open("/proc/cpuinfo") as cpuinfo:

@@ -31,10 +31,10 @@ that agent's unit costs:
   agent used at the nearest count in the early-stopped records of the other sweeps under the
   results root (same rule; :func:`stopped_steps`), else the cap;
 * re-optimisation and evaluation: episodes x seconds per episode (evaluation holds the reward
-  scores and the rest of the cell). An agent's re-optimisation episode costs at least the
-  learner's episode on the true reward: the calibration's rewards are barely trained, so its
-  learner crashes early on the driving envs and picks few fruits on Fruit (fewer re-plans),
-  where a trained reward's learner drives and picks as the true reward's does.
+  scores and the rest of the cell). An agent's re-optimisation episode is planned at no less
+  than the learner's episode on the true reward: the calibration's rewards are barely trained,
+  so its learner crashes early on the driving envs and picks few fruits on Fruit (fewer
+  re-plans), where a trained reward's learner is taken to drive and pick as the true reward's.
 
 Once a sweep has records, ``--plan`` also prints the unit costs' projection of the cells done
 against their measured CPU seconds, phase by phase (:func:`check_against_records`).
@@ -88,6 +88,7 @@ __all__ = [
     "plan",
     "print_plan",
     "project_cells",
+    "stopped_steps",
 ]
 
 COSTS_FORMAT = "basis-bench-costs/1"
@@ -491,7 +492,7 @@ def plan(
                 phases["irl"] = steps * _irl_step_s(units["irl_step_s"], cell.n_demos)
                 reoptimise_s = units["reoptimise_episode_s"]
                 if reoptimise_s > 0:  # at least the true reward's learner (module docstring)
-                    reoptimise_s = max(reoptimise_s, learner_episode_s(costs, env_id))
+                    reoptimise_s = max(reoptimise_s, _learner_episode_s(costs, env_id))
                 phases["reoptimisation"] = spec.eval_episodes * reoptimise_s
                 phases["evaluation"] = spec.eval_episodes * units["eval_episode_s"]
             result.cells[cell.cell_id] = phases
@@ -551,7 +552,7 @@ def plan(
     return result
 
 
-def learner_episode_s(costs: dict, env_id: str) -> float:
+def _learner_episode_s(costs: dict, env_id: str) -> float:
     """CPU seconds of one episode of the re-optimising learner on ``env_id``'s true reward."""
     return float(costs.get("envs", {}).get(env_id, {}).get("learner_episode_s", 0.0))
 
@@ -569,7 +570,7 @@ def check_against_records(spec: SweepSpec, paths: Paths, costs: dict) -> dict | 
         projected = plan(
             spec, bare, costs, to_do=[c for c, _ in done], stopped=stopped_steps(paths)
         )
-    measured = measured_cell_phases(record for _, record in done)
+    measured = _measured_cell_phases(record for _, record in done)
     return {
         phase: (
             sum(m[phase] for m in measured),
@@ -579,7 +580,7 @@ def check_against_records(spec: SweepSpec, paths: Paths, costs: dict) -> dict | 
     }
 
 
-def measured_cell_phases(records) -> list[dict[str, float]]:
+def _measured_cell_phases(records) -> list[dict[str, float]]:
     """Each record's CPU seconds per cell phase (pre-training: 0 where the state was cached)."""
     out = []
     for record in records:
@@ -614,7 +615,7 @@ def measured_phases(spec: SweepSpec, paths: Paths) -> dict[tuple, dict[str, floa
     records of that cell's seeds (pre-training: the records that pre-trained, else 0)."""
     per_cell: dict[tuple, list[dict]] = defaultdict(list)
     done = list(_ok_records(spec, paths))
-    for (cell, _), phases in zip(done, measured_cell_phases(r for _, r in done)):
+    for (cell, _), phases in zip(done, _measured_cell_phases(r for _, r in done)):
         per_cell[(cell.agent, cell.env_id, cell.n_demos)].append(phases)
     out = {}
     for key, phases in per_cell.items():

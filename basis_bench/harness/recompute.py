@@ -15,9 +15,9 @@ cells (all of them without ``K``) this:
    the record, numbers to :data:`~basis_bench.harness.consistency.REL_TOL` relative (float
    printing), and names the cell and the field of each difference.
 
-Bit-identical numbers need the same kind of CPU too: torch's kernels round differently on
-other vector units (its CPU capability, e.g. AVX2 against AVX512) and other CPU models, so a
-difference says which CPU each side ran on (``provenance.cpu``, recorded since 2026-12-23).
+Bit-identical numbers need the same kind of CPU too: the same code and seed trained to other
+floats on another CPU (``docs/decisions.md``, 2026-12-23), so a difference says which CPU each
+side ran on (``provenance.cpu``: model and torch's CPU capability, recorded since 2026-12-23).
 
 It runs the agents' code (the installed agent of each record's ``agent.spec``): use it on
 agents you trust. Nothing is written under the results folder. Timing, dates, provenance and
@@ -173,8 +173,8 @@ def _rerun(candidate: Candidate, paths: Paths, say) -> str | None:
 
 
 def _other_cpu(recorded: dict, fresh: dict) -> str:
-    """A note where the record's CPU is not this one (or unnamed): training rounds differently
-    on another CPU, so its numbers differ without any other cause."""
+    """A note where the record's CPU is not this one (or unnamed): on another CPU the numbers
+    may differ without any other cause."""
     mine = fresh.get("cpu") or {}
     theirs = recorded.get("cpu")
     here = f"{mine.get('model')}, torch {mine.get('torch_capability')}"
