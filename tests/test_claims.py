@@ -103,6 +103,17 @@ def test_a_clear_win_is_confirmed_a_clear_loss_refuted():
     assert all(c.interval.low > 0 for c in one.comparisons)
 
 
+def test_a_verdict_names_the_rivals_without_records():
+    """A sweep in progress: claims 1 and 2 are judged on the rivals that have records, and say
+    which have none (mt-irl's cells come last)."""
+    rows = [r for r in world(basis_wins, noise=1.0) if r["agent"] != "mt-irl"]
+    results = evaluate(rows)
+    for claim_id in ("1", "2"):
+        judged = result(results, claim_id).judged[0]
+        assert judged.verdict == CONFIRMED and judged.summary.endswith("; no records of mt-irl")
+    assert "no records of" not in result(evaluate(world(basis_wins)), "1").judged[0].summary
+
+
 def test_noise_larger_than_the_gap_is_inconclusive():
     """Per seed, the rival is 15 worse or 15 better than BASIS by turns: a mean gap of 0.1
     whose interval holds 0 at every count."""

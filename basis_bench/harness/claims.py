@@ -328,6 +328,16 @@ class _Values:
     def envs(self) -> set[str]:
         return {env for env, *_ in self.values}
 
+    def has(self, env: str, agent: str) -> bool:
+        """Whether ``agent`` has any ok record on ``env`` (whatever its metrics)."""
+        return any((e, a) == (env, agent) for e, a, *_ in self.values)
+
+
+def _without(values: _Values, env: str, spec: ClaimSpec) -> str:
+    """``"; no records of X, Y"`` for the rivals of ``spec`` with no record on ``env``."""
+    absent = [r for r in spec.rivals if not values.has(env, r)]
+    return f"; no records of {', '.join(absent)}" if absent else ""
+
 
 # ---------------------------------------------------------------------- comparisons
 def _verdict(interval: Interval, n_seeds: int, favour: float = 0.0) -> str:
@@ -485,6 +495,7 @@ def _lowest(values: _Values, env: str, spec: ClaimSpec, measure: Measure, n_resa
     favour = sum(c.verdict == CONFIRMED for c in comparisons)
     decisive = _describe(_weakest(comparisons, verdict), measure)
     summary = f"{decisive}; {favour}/{len(comparisons)} comparisons favour BASIS"
+    summary += _without(values, env, spec)
     return Judgement(measure, verdict, summary, tuple(comparisons))
 
 
@@ -538,7 +549,7 @@ def _surpass(values: _Values, env: str, spec: ClaimSpec, measure: Measure, n_res
         f"best baseline at {top}: {best}; {decisive}; "
         f"counts under {top}/3 where BASIS beats every baseline's final: "
         f"{', '.join(str(k) for k, v in at.items() if v == CONFIRMED) or 'none'}"
-    )
+    ) + _without(values, env, spec)
     return Judgement(measure, verdict, summary, tuple(comparisons))
 
 
