@@ -405,13 +405,12 @@ def test_leaderboard_command_writes_readme_csv_and_plots(tmp_path, agent_file):
 def test_lockstep_evaluation_is_a_setting_stated_only_where_it_is_on():
     """A spec without lockstep keeps the settings (and the manifest) it had before the setting
     existed, so the committed records stay current."""
+    from basis_bench.cli import build_parser
+    from basis_bench.harness.cli import build_spec
     from basis_bench.harness.profiles import PROFILES
     from basis_bench.harness.spec import Cell
 
     assert not any(p.eval_lockstep for p in PROFILES.values())  # their records: one at a time
-    from basis_bench.cli import build_parser
-    from basis_bench.harness.cli import build_spec
-
     args = ["run", "--profile", "quick", "--eval-lockstep"]
     assert build_spec(build_parser().parse_args(args))[0].eval_lockstep
     cell = Cell("bc", FRUIT, "test", 100, 0)
