@@ -18,6 +18,9 @@ learner's own ceiling), is the score.
   simulator: each first action, then each second action, then IDLE, ``DRIVING_DEPTH`` steps in
   all, scored by the reward on the observations the copies produce.
 
+Each counts its ``reward_batches`` (a Fruit layout planned, a driving decision scored), which
+a record's timing keeps beside the re-optimisation's CPU seconds.
+
 Both act greedily, ties (within ``TIE_RTOL`` of the reward's spread) broken uniformly with the
 episode's generator, so a constant reward gives the uniform random policy, and an affine
 transform ``a * r + b`` (``a > 0``) of the reward gives the same actions.
@@ -205,6 +208,7 @@ class FruitLearner:
         self.reward_fn = reward_fn
         self.cache_plans = cache_plans
         self._plans: OrderedDict[tuple, _LayoutPlan] = OrderedDict()
+        self.reward_batches = 0  # the batches of transitions whose reward it planned on
 
     def start_episode(self, env) -> None:
         """Read the episode's task, for the true reward."""
@@ -304,6 +308,7 @@ class FruitLearner:
         next_obs = obs[np.where(successors >= 0, successors, here[:, None])]  # (P, 4, W, H, 3)
         next_obs[picks, PICKUP, front_x[picks], front_y[picks]] = (EMPTY_CELL, 0, 0)
         actions = np.tile(np.arange(self.n_actions), 4 * n)
+        self.reward_batches += 1
         rewards = evaluate_reward(
             self.reward_fn,
             np.repeat(obs, self.n_actions, axis=0),
@@ -375,6 +380,7 @@ class DrivingLearner:
         self.reference = reference
         self.env = None
         self.tree = None
+        self.reward_batches = 0  # the decisions whose rollouts it scored (one batch each)
 
     def start_episode(self, env) -> None:
         """Plan in copies of ``env``, which has just been reset, until the next episode."""
@@ -403,6 +409,7 @@ class DrivingLearner:
         tree = not self.reference and hasattr(self.env, "road")
         rollouts = self._tree_rollouts if tree else self._reference_rollouts
         observations, actions, rewards = rollouts(obs)
+        self.reward_batches += 1
         if self.reward_fn is not None:
             rewards = evaluate_reward(
                 self.reward_fn,

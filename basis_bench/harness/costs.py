@@ -39,15 +39,17 @@ that agent's unit costs:
 Once a sweep has records, ``--plan`` also prints the unit costs' projection of the cells done
 against their measured CPU seconds, phase by phase (:func:`check_against_records`).
 
-The unit costs are CPU seconds (``time.process_time``, every job being single-threaded), so a
-calibration on a busy machine still measures them. The sweep runs batch after batch of seeds,
-the first batch's preparation units alone, then each batch's groups with the next batch's
-units ahead of them, on ``workers`` processes in order (the pool's schedule): the wall time with
-a free core per worker is the sum of these calls' makespans (:mod:`basis_bench.harness.sweep`);
-at the current load each worker gets :func:`cpu_share` of a core, and the plan prints that wall
-time too. CPU hours are the sum.
-:func:`project_cells` gives the time limit of :mod:`basis_bench.harness.sweep` each cell's
-projected seconds, from measured records of the same agent and env where there are some.
+The unit costs are CPU seconds (``time.process_time``, every job being single-threaded), yet on
+a 2-core VM they rise with the load (a Fruit calibration beside two other jobs measured the
+expert's episode 1.9x and BASIS's pre-training step 1.5x those of a calmer one:
+``docs/decisions.md``): calibrate on an otherwise idle machine. The sweep runs batch after
+batch of seeds, the first batch's preparation units alone, then each batch's groups with the
+next batch's units ahead of them, on ``workers`` processes in order (the pool's schedule): the
+wall time with a free core per worker is the sum of these calls' makespans
+(:mod:`basis_bench.harness.sweep`); at the current load each worker gets :func:`cpu_share` of a
+core, and the plan prints that wall time too. CPU hours are the sum. :func:`project_cells`
+gives the time limit of :mod:`basis_bench.harness.sweep` each cell's projected seconds, from
+measured records of the same agent and env where there are some.
 """
 
 from __future__ import annotations

@@ -477,11 +477,11 @@ def score_reward(reward_fn, coverage: Coverage, settings: dict, seed: int) -> di
     }
 
 
-LEARNER_SWITCHES = ("env_id", "true_reward", "cache_plans", "reference")
-"""Learner attributes left out of its description: the env and reward it is given, and
-switches between implementations whose plans are the same bit for bit (tests/test_reoptimise.py:
-the Fruit learner's layout cache, the driving learner's search tree), which must not make
-records stale."""
+LEARNER_SWITCHES = ("env_id", "true_reward", "cache_plans", "reference", "reward_batches")
+"""Learner attributes left out of its description: the env and reward it is given, switches
+between implementations whose plans are the same bit for bit (tests/test_reoptimise.py: the
+Fruit learner's layout cache, the driving learner's search tree), which must not make records
+stale, and its count of reward batches (a measurement)."""
 
 
 def learner_description(env_id: str) -> dict:

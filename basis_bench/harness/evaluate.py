@@ -93,7 +93,9 @@ def _reward_metrics(
     """Re-optimised value difference and reward scores of ``agent``'s inferred reward (all
     null without one). ``stages(name)`` names the stage that is running, for a failure;
     ``timing["reoptimise_s"]`` (``reoptimise_cpu_s``) gets the re-optimisation's seconds
-    (this process's CPU seconds)."""
+    (this process's CPU seconds), ``reoptimise_reward_batches`` the learner's reward batches,
+    ``reward_scores_cpu_s`` the reward scores' CPU seconds (the phases' parts, for modelling
+    the cost plan's evaluation and re-optimisation, which it does not yet split)."""
     from basis_bench.metrics import normalised_score
     from basis_bench.reoptimise import reoptimised_policy
 
@@ -121,7 +123,9 @@ def _reward_metrics(
 
     stages("reward-scores")
     report("reward scores", None)
+    c0 = time.process_time()
     scores = score_reward(reward_fn, coverage, settings, cell.seed)
+    timing["reward_scores_cpu_s"] = time.process_time() - c0
     out.update(
         epic_distance=scores["epic"],
         reward_pearson=scores["pearson"],
@@ -145,6 +149,7 @@ def _reward_metrics(
     )
     timing["reoptimise_s"] = time.perf_counter() - t0
     timing["reoptimise_cpu_s"] = time.process_time() - c0
+    timing["reoptimise_reward_batches"] = learner.reward_batches
     random_returns = reference.data["policies"]["random"]["returns"]
     try:
         score = normalised_score(rollout.returns, ceiling, random_returns)
@@ -329,6 +334,7 @@ def run_cell(
         data, held = reference.data, reference.heldout
         record["reference"] = reference.summary()
         report("evaluating", 0.0)
+        c1 = time.process_time()
         rollout = rollouts(
             cell.env_id,
             cell.task,
@@ -338,6 +344,7 @@ def run_cell(
             on_episode=lambda i, n: report("evaluating", i / n),
             lockstep=spec.eval_lockstep,
         )
+        record["timing"]["eval_episodes_cpu_s"] = time.process_time() - c1
         summary = value_summary(data["expert_returns"], rollout.returns, data["random_returns"])
         try:
             score = normalised_score(

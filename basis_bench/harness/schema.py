@@ -265,6 +265,9 @@ RECORD_SCHEMA = {
                     "fit_cpu_s": SECONDS,
                     "eval_cpu_s": SECONDS,
                     "reoptimise_cpu_s": SECONDS,
+                    "eval_episodes_cpu_s": SECONDS,  # the agent's evaluation episodes
+                    "reoptimise_reward_batches": COUNT,  # the learner's reward batches
+                    "reward_scores_cpu_s": SECONDS,
                 },
                 required=("wall_s",),
             ),
