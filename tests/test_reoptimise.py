@@ -212,7 +212,7 @@ def test_fruit_cached_plans_match_replanning_every_step():
             assert len(layouts) >= least_layouts, "the episode must pick fruit (new layouts)"
             if reward_fn is not None:
                 assert len(calls) < len(episode) // 2, "the cache must skip most plans"
-                assert cached.reward_batches == len(calls)  # what the cost plan charges
+                assert cached.reward_batches == len(calls)  # what records count
             assert fresh.reward_batches >= len(episode) > cached.reward_batches
             fresh.start_episode(env)  # the episode's task, for the true reward
             for obs in episode.observations[::8]:

@@ -94,8 +94,8 @@ def _reward_metrics(
     null without one). ``stages(name)`` names the stage that is running, for a failure;
     ``timing["reoptimise_s"]`` (``reoptimise_cpu_s``) gets the re-optimisation's seconds
     (this process's CPU seconds), ``reoptimise_reward_batches`` the learner's reward batches,
-    ``reward_scores_cpu_s`` the reward scores' CPU seconds (the phases' parts, for modelling
-    the cost plan's evaluation and re-optimisation, which it does not yet split)."""
+    ``reward_scores_cpu_s`` the reward scores' CPU seconds (measurements: the cost plan does
+    not split its phases by them yet, ``docs/decisions.md``)."""
     from basis_bench.metrics import normalised_score
     from basis_bench.reoptimise import reoptimised_policy
 
