@@ -32,7 +32,16 @@ _DRIVING_AGENTS = {
     "basis-no-sf": dict(_DRIVING_PRETRAINING, learning_rate=5e-4),
     "iq-learn": dict(gamma=0.9, num_envs=2, random_steps=100),
     "iql": dict(gamma=0.9),
-    "mt-irl": dict(gamma=0.9, pretrain_batch_size=128),
+    # mt-irl's pre-training rates: the lowest held-out BC loss on the pre-training tasks'
+    # demonstrations over 1e-4 .. 3e-3 on Roundabout (seed 0; docs/decisions.md); Highway
+    # shares them, unmeasured.
+    "mt-irl": dict(
+        gamma=0.9,
+        pretrain_batch_size=128,
+        pretrain_learning_rate=3e-4,
+        pretrain_w_learning_rate=3e-3,
+        pretrain_phi_learning_rate=3e-4,
+    ),
 }
 
 # Online IRL env steps (``irl_env_steps``), one rule for every env and profile: the env steps

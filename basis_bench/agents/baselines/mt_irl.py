@@ -80,9 +80,14 @@ class MTIRLConfig(AgentConfig):
     pretrain_demo_transitions: int = 10_000  # ours: per task, as many as the test task's default
     pretrain_gradient_steps: int | None = None  # None: BASIS's update count for the budget
     pretrain_batch_size: int = BasisConfig.batch_size  # BASIS's pre-training batch
-    pretrain_learning_rate: float = BasisConfig.irl_learning_rate  # BASIS IRL: trunk and psi
-    pretrain_w_learning_rate: float = BasisConfig.irl_w_learning_rate  # BASIS IRL: each w_k
-    pretrain_phi_learning_rate: float = BasisConfig.irl_learning_rate  # ours: phi from scratch
+    # Pre-training rates: the lowest held-out BC loss on the pre-training tasks' own
+    # demonstrations (the last 10%) over 1e-4 .. 3e-3 (w_k at 10x), seed 0; Fruit's here, the
+    # driving envs' on their cards. At BASIS's IRL rates (3e-3 / 3e-2, which they followed until
+    # 2026-12-23) the pre-training collapsed to a state-blind policy on Fruit and Roundabout
+    # (held-out loss flat at the action marginal's); docs/decisions.md.
+    pretrain_learning_rate: float = 1e-4  # trunk and psi
+    pretrain_w_learning_rate: float = 1e-3  # each w_k
+    pretrain_phi_learning_rate: float = 1e-4  # ours: phi from scratch
     pretrain_finetune_phi: bool = True  # ours: ITD trains phi (see the module docstring)
     # ---------------------------------------------------------------- IRL (BASIS's, unchanged)
     irl_gradient_steps: int = BasisConfig.irl_gradient_steps
