@@ -105,6 +105,17 @@ def test_one_settings_keeps_the_plain_name_and_no_warning():
     assert row.agent == "bc" and row.seeds == 3 and grouping_warnings(records) == []
 
 
+def test_an_agents_extra_expert_data_does_not_split_the_reference_rows():
+    # mt-irl's records name its pre-training demonstrations; they are its input, not the
+    # references', so its records share the other agents' reference rows.
+    records = [committed(seed=0), committed("mt-irl", seed=0)]
+    assert "pretraining_demonstrations" in records[1]["settings"]
+    references = [r for r in aggregate(records) if r.kind != "agent"]
+    assert references and all("[" not in r.agent for r in references)
+    assert len({r.agent for r in references}) == len(references)
+    assert grouping_warnings(records) == []
+
+
 def test_the_same_cell_in_two_sweep_folders_is_counted_once(tmp_path):
     first = write(tmp_path / "r" / "a", committed(seed=0))
     second = write(tmp_path / "r" / "b", committed(seed=0))

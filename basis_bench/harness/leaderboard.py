@@ -194,8 +194,9 @@ SCORE_KEYS = {
 SHORT_HASH = 8
 """Hex digits of a settings hash in labels and the CSV."""
 
-AGENT_SETTINGS = ("agent_config", "budgets")
-"""Settings of the agent alone; the others set the references (:func:`reference_hash`)."""
+AGENT_SETTINGS = ("agent_config", "budgets", "pretraining_demonstrations")
+"""Settings of the agent alone (its config, budgets and the extra expert data it reads, as
+mt-irl's pre-training demonstrations); the others set the references (:func:`reference_hash`)."""
 
 
 # ---------------------------------------------------------------------- records
