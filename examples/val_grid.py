@@ -4,11 +4,12 @@ Each candidate is a registered agent with some config fields overridden, importa
 ``examples/val_grid.py:NAME`` so that one sweep runs them all on the same references. Run a
 stage and print its table (mean over seeds and demonstration counts, then per count)::
 
-    python examples/val_grid.py STAGE [--seeds 3] [--demos 100,10000] [--results results]
+    python examples/val_grid.py STAGE [--seeds 3] [--demos 100,10000] [--results DIR] [--workers 1]
 
 which is ``basis-bench run --profile quick --task val --demos ... --seeds ... --agent
-examples/val_grid.py:NAME ...`` (quick's budgets and evaluation sizes, one worker) followed by
-the table. ``docs/decisions.md`` records the stages that chose the defaults.
+examples/val_grid.py:NAME ...`` (quick's budgets and evaluation sizes, one worker unless
+``--workers`` says otherwise) followed by the table. ``docs/decisions.md`` records the stages
+that chose the defaults.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ def candidate(agent: str, name: str, overrides: dict) -> type:
 
 def _lr(agent: str, value: float) -> dict:
     """One learning-rate knob per agent (BASIS's w_e rate kept at 10x its psi_e rate)."""
-    if agent == "basis":
+    if agent in ("basis", "basis-no-pretrain", "mt-irl"):  # BASIS's IRL fit
         return {"irl_learning_rate": value, "irl_w_learning_rate": 10 * value}
     return {"learning_rate": value}
 
@@ -95,6 +96,23 @@ STAGES: dict[str, dict[str, tuple[str, dict]]] = {
         ),
         **{f"NOSF_LR_{v:.0e}": ("basis-no-sf", {"irl_learning_rate": v}) for v in (3e-4, 1e-3)},
     },
+    # The IRL rates that followed BASIS's without a grid of their own: mt-irl's and
+    # basis-no-pretrain's fit (BASIS's, at 3e-3 / 3e-2 now) half a decade either side, and
+    # basis-no-sf's grid one step past its top (1e-3); as stage 2.
+    "stage4": {
+        **{f"MTIRL_LR_{v:.0e}": ("mt-irl", _lr("mt-irl", v)) for v in (1e-3, 3e-3, 1e-2)},
+        **{
+            f"NOPRETRAIN_LR_{v:.0e}": ("basis-no-pretrain", _lr("basis-no-pretrain", v))
+            for v in (1e-3, 3e-3, 1e-2)
+        },
+        **{f"NOSF_LR_{v:.0e}": ("basis-no-sf", {"irl_learning_rate": v}) for v in (1e-3, 3e-3)},
+    },
+    # Stage 4's winners at the edges of their grids (mt-irl's lowest, basis-no-sf's highest),
+    # one step further; as stage 2, 5 seeds like stage 4's final table.
+    "stage5": {
+        "MTIRL_LR_3e_04": ("mt-irl", _lr("mt-irl", 3e-4)),
+        "NOSF_LR_1e_02": ("basis-no-sf", {"irl_learning_rate": 1e-2}),
+    },
 }
 for _stage in STAGES.values():
     for _name, (_agent, _overrides) in _stage.items():
@@ -110,7 +128,7 @@ def summarise(folder: Path, stage: str) -> None:
     """Print each candidate's mean imitation and re-optimised value difference."""
     from basis_bench.harness.leaderboard import load_results
 
-    records, problems = load_results(folder)
+    records, problems = load_results(folder, task="val")  # the grid runs on val only
     rows: dict[str, dict[int, list]] = defaultdict(lambda: defaultdict(list))
     for r in records:
         if r.get("status") != "ok":
@@ -151,13 +169,14 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", default="3")
     parser.add_argument("--demos", default="100,10000")
     parser.add_argument("--results", default="results")
+    parser.add_argument("--workers", default="1")
     parser.add_argument("--summary-only", action="store_true")
     args = parser.parse_args(argv)
     name = f"val-grid-{args.stage}"
     if not args.summary_only:
         run = ["run", "--profile", "quick", "--task", "val", "--demos", args.demos]
         run += ["--seeds", args.seeds, "--results", args.results, "--name", name, "--quiet"]
-        run += ["--workers", "1", "--no-leaderboard"]
+        run += ["--workers", args.workers, "--no-leaderboard"]
         for n in names(args.stage):
             run += ["--agent", f"{HERE}:{n}"]
         code = cli_main(run)

@@ -83,7 +83,7 @@ class NoSFConfig(AgentConfig):
     max_grad_norm: float = BasisConfig.max_grad_norm
     irl_gradient_steps: int = BasisConfig.irl_gradient_steps
     irl_batch_size: int = BasisConfig.irl_batch_size
-    irl_learning_rate: float = 1e-3  # chosen on val of 3e-4, 1e-3 (docs/decisions.md)
+    irl_learning_rate: float = 3e-3  # chosen on val of 3e-4 .. 1e-2 (docs/decisions.md)
     irl_bc_temperature: float = BasisConfig.irl_bc_temperature
     irl_task_code: str = BasisConfig.irl_task_code
     act_greedy: bool = BasisConfig.act_greedy

@@ -66,8 +66,9 @@ class MTIRLConfig(AgentConfig):
     """Multi-task IRL pre-training hyperparameters (:meth:`for_env` gives an env's defaults).
 
     The network and every ``irl_*`` field are BASIS's (:class:`~basis_bench.agents.basis.
-    BasisConfig`, same names and defaults), since both phases run BASIS's IRL step. The
-    ``pretrain_*`` fields are the multi-task IRL pre-training's; their sources are noted.
+    BasisConfig`, same names and defaults, but the IRL rates, chosen on val), since both phases
+    run BASIS's IRL step. The ``pretrain_*`` fields are the multi-task IRL pre-training's; their
+    sources are noted.
     """
 
     # ---------------------------------------------------------------- network (BASIS)
@@ -89,11 +90,13 @@ class MTIRLConfig(AgentConfig):
     pretrain_w_learning_rate: float = 1e-3  # each w_k
     pretrain_phi_learning_rate: float = 1e-4  # ours: phi from scratch
     pretrain_finetune_phi: bool = True  # ours: ITD trains phi (see the module docstring)
-    # ---------------------------------------------------------------- IRL (BASIS's, unchanged)
+    # ---------------------------------------------------------------- IRL (BASIS's step)
     irl_gradient_steps: int = BasisConfig.irl_gradient_steps
     irl_batch_size: int = BasisConfig.irl_batch_size
-    irl_learning_rate: float = BasisConfig.irl_learning_rate
-    irl_w_learning_rate: float = BasisConfig.irl_w_learning_rate
+    # Its own rates, chosen on Fruit's val over 3e-4 .. 1e-2 (w_e at 10x); they followed
+    # BASIS's 3e-3 / 3e-2 until 2026-12-24 (docs/decisions.md).
+    irl_learning_rate: float = 1e-3
+    irl_w_learning_rate: float = 1e-2
     irl_phi_learning_rate: float = BasisConfig.irl_phi_learning_rate
     irl_bc_temperature: float = BasisConfig.irl_bc_temperature  # also pre-training's BC
     irl_itd_weight: float = BasisConfig.irl_itd_weight  # also pre-training's ITD weight
