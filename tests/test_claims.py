@@ -257,3 +257,15 @@ def test_the_leaderboard_has_a_claims_section_only_with_paper_records(tmp_path):
     assert "## The paper's claims (`paper` profile)" in readme
     assert "| 1. BASIS has the lowest value difference" in readme
     assert "figures/paper-value-difference.png" in readme
+    assert "made before a default changed" not in readme  # the committed records are today's
+
+
+def test_the_claims_section_lists_records_made_before_a_default_changed(tmp_path):
+    records, _ = load_results(COMMITTED)
+    paper = [json.loads(json.dumps(r)) | {"profile": "paper"} for r in records]
+    old = next(r for r in paper if r["cell"]["agent"] == "bc")
+    old["agent"]["config"]["learning_rate"] = 0.5
+    write_board(paper, tmp_path, plots=False)
+    readme = (tmp_path / "README.md").read_text()
+    assert "**Records made before a default changed**" in readme
+    assert "* BasisFruit-v1, `bc`: 1 records (learning_rate)" in readme

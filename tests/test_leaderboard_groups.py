@@ -23,6 +23,7 @@ from basis_bench.harness.leaderboard import (
     PLOT_FILE,
     _remove_stale_plots,
     aggregate,
+    config_hash,
     grouping_warnings,
     load_results,
     render_table,
@@ -77,6 +78,21 @@ def board(results: Path, tmp_path: Path) -> tuple[int, str]:
         results=results, out=tmp_path / "out", no_plots=True, no_files=False, task="test"
     )
     return cmd_leaderboard(args, console), console.export_text()
+
+
+def test_records_of_one_settings_but_two_agent_configs_are_not_pooled(tmp_path):
+    """A default changed between seeds (the settings hold only the overrides): two rows."""
+    old = committed(seed=2)
+    old["agent"]["config"]["learning_rate"] = 0.5
+    for record in (committed(seed=0), committed(seed=1), old):
+        write(tmp_path / "r" / "quick", record)
+    records, problems = load_results(tmp_path / "r")
+    assert problems == [] and settings_hash(old) == settings_hash(committed())
+    short = {config_hash(committed())[:8]: 2, config_hash(old)[:8]: 1}
+    rows = rows_of(aggregate(records), "bc")
+    assert {r.agent: r.seeds for r in rows} == {f"bc [config {c}]": n for c, n in short.items()}
+    warning = next(line for line in grouping_warnings(records) if "'bc'" in line)
+    assert "2 agent configs" in warning and all(c in warning for c in short)
 
 
 def test_records_of_other_settings_are_separate_rows_with_their_hash_and_a_warning(tmp_path):

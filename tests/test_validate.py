@@ -141,6 +141,18 @@ def test_other_package_versions_warn_but_pass(sweep, tmp_path):
     assert code == 0 and "warning: 1 record(s) were made with numpy 1.0" in text
 
 
+def test_a_record_made_before_a_default_changed_warns_but_passes(sweep, tmp_path):
+    copy = copy_sweep(sweep, tmp_path / "old-default")
+    edit(cell_file(copy, "bc"), lambda r: r["agent"]["config"].update(learning_rate=0.5))
+    (warning,) = check_folder(copy).warnings
+    assert warning == (
+        f"{copy}: 1 record(s) of bc on {toy_env.TOY_ID} were made at another config than "
+        "today's (learning_rate differs: a default changed since); a rerun of the sweep redoes them"
+    )
+    code, text = cli("validate", copy)
+    assert code == 0 and "were made at another config than today's" in text
+
+
 def test_recompute_passes_an_untouched_sweep_and_fails_a_consistent_forgery(sweep, tmp_path):
     code, text = cli("validate", sweep, "--recompute", "--quiet")
     assert code == 0, text

@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
+import json
 import os
 import sys
+from collections import defaultdict
 from pathlib import Path
 
 from basis_bench.agents.registry import (
@@ -25,7 +27,7 @@ from basis_bench.agents.registry import (
     get_agent_class,
 )
 
-__all__ = ["resolve_agent", "expand_agents"]
+__all__ = ["resolve_agent", "expand_agents", "todays_config", "configs_changed"]
 
 
 def _file_module(path: Path):
@@ -88,3 +90,37 @@ def expand_agents(names, *, optional: bool = False) -> tuple[list[str], list[str
                 raise
             agents.append(candidate)
     return agents, skipped
+
+
+def todays_config(agent: str, env_id: str, overrides: dict | None = None) -> dict | None:
+    """The config ``agent`` runs with today on ``env_id`` (its env card's defaults, then
+    ``overrides``), as a record stores it (``agent.config``); ``None`` for an agent without a
+    ``config_class``. A record of another config was made before a default changed."""
+    config_class = getattr(resolve_agent(agent), "config_class", None)
+    if config_class is None:
+        return None
+    return json.loads(json.dumps(config_class.for_env(env_id, **(overrides or {})).to_dict()))
+
+
+def configs_changed(records) -> dict[tuple[str, str], tuple[int, list[str]]]:
+    """``{(agent, env id): (records, fields)}``: the ``ok`` records of registered agents whose
+    ``agent.config`` is not :func:`todays_config` (with the record's own overrides), and the
+    fields that differ. A ``file.py:Class`` agent is left out: resolving it would run its
+    code."""
+    today: dict = {}
+    counts: dict = defaultdict(int)
+    fields: dict = defaultdict(set)
+    for record in records:
+        agent, env_id = record["cell"]["agent"], record["cell"]["env_id"]
+        config = record["agent"].get("config")
+        if record.get("status") != "ok" or config is None or agent not in available_agents():
+            continue
+        overrides = (record.get("settings") or {}).get("agent_config") or {}
+        key = (agent, env_id, json.dumps(overrides, sort_keys=True))
+        if key not in today:
+            today[key] = todays_config(agent, env_id, overrides)
+        now = today[key]
+        if now is not None and config != now:
+            counts[agent, env_id] += 1
+            fields[agent, env_id] |= {k for k in {*config, *now} if config.get(k) != now.get(k)}
+    return {key: (n, sorted(fields[key])) for key, n in sorted(counts.items())}

@@ -22,8 +22,10 @@ its class's name; the settings are the record's ``settings`` (budgets, evaluatio
 coverage, agent config overrides ...), hashed by :func:`settings_hash`. Records of one agent
 under two settings are never pooled: each gets its row, labelled ``name [1a2b3c4d]`` (the
 hash's first 8 hex digits), and :func:`grouping_warnings` says so; two classes under one name
-get rows labelled ``name (Class)``. A record is counted once per row and seed: a copy in a
-second sweep folder is skipped with a warning. Reference rows pool the records of one env and
+get rows labelled ``name (Class)``; records of one settings hash but two agent configs (a
+default changed between them: :func:`config_hash`) get rows labelled
+``name [config 1a2b3c4d]``. A record is counted once per row and seed: a copy in a second
+sweep folder is skipped with a warning. Reference rows pool the records of one env and
 one set of reference settings (the settings but the agent's budgets and config), labelled with
 that hash where an env has several.
 
@@ -95,6 +97,7 @@ __all__ = [
     "render_board",
     "render_table",
     "settings_hash",
+    "config_hash",
     "write_leaderboard",
 ]
 
@@ -208,6 +211,13 @@ def settings_hash(record: dict) -> str:
     """The sha256 of the record's ``settings`` alone (its ``settings_sha256`` covers the cell
     too, so it differs between cells of one sweep)."""
     return _sha256(record["settings"])
+
+
+def config_hash(record: dict) -> str:
+    """The sha256 of the agent's full config (``agent.config``: its env card's defaults with the
+    overrides). The settings hold the overrides only, so records of one settings hash made
+    before and after a default changed differ here; their rows are not pooled."""
+    return _sha256(record["agent"].get("config"))
 
 
 def reference_hash(record: dict) -> str:
@@ -437,15 +447,21 @@ class _Agents:
 
     def __init__(self, records: list[dict]):
         classes, settings = defaultdict(set), defaultdict(set)
+        self._configs: dict[tuple, list[str]] = {}  # filled below; key() reads it
         for record in records:
             name, cls = _name_and_class(record)
             if cls:
                 classes[record["cell"]["env_id"], name].add(cls)
         self._classes = {key: sorted(value) for key, value in classes.items()}
         for record in records:
-            env_id, name, cls, sha = self.key(record)
+            env_id, name, cls, sha, _ = self.key(record)
             settings[env_id, name, cls].add(sha)
         self._settings = {key: sorted(value) for key, value in settings.items()}
+        configs = defaultdict(set)
+        for record in records:
+            if record["agent"].get("config") is not None:
+                configs[self.key(record)[:4]].add(config_hash(record))
+        self._configs = {key: sorted(value) for key, value in configs.items()}
         self.warnings = []
         for (env_id, name), found in sorted(self._classes.items()):
             if len(found) > 1:
@@ -461,24 +477,39 @@ class _Agents:
                     f"({shorts}): "
                     f"separate rows, labelled with the settings hash, not pooled"
                 )
+        for (env_id, name, cls, sha), found in sorted(self._configs.items()):
+            if len(found) > 1:
+                shorts = ", ".join(c[:SHORT_HASH] for c in found)
+                self.warnings.append(
+                    f"{env_id}: agent {name!r} ({cls or '?'}) has records of {len(found)} agent "
+                    f"configs under settings {sha[:SHORT_HASH]} ({shorts}; a default changed "
+                    "between them): separate rows, labelled with the config hash, not pooled"
+                )
 
-    def key(self, record: dict) -> tuple[str, str, str, str]:
-        """(env id, name, class name, settings hash); a record without a class (failed before
-        the agent loaded) joins its name's only class."""
+    def key(self, record: dict) -> tuple[str, str, str, str, str]:
+        """(env id, name, class name, settings hash, config hash); a record without a class
+        or a config (failed before the agent loaded) joins its name's only class, and its
+        row's only config (``""`` where there are several or none)."""
         env_id = record["cell"]["env_id"]
         name, cls = _name_and_class(record)
         known = self._classes.get((env_id, name), [])
         if not cls and len(known) == 1:
             cls = known[0]
-        return env_id, name, cls, settings_hash(record)
+        sha = settings_hash(record)
+        if record["agent"].get("config") is not None:
+            return env_id, name, cls, sha, config_hash(record)
+        known = self._configs.get((env_id, name, cls, sha), [])
+        return env_id, name, cls, sha, known[0] if len(known) == 1 else ""
 
     def label(self, record: dict) -> str:
-        env_id, name, cls, sha = self.key(record)
+        env_id, name, cls, sha, config = self.key(record)
         label = name
         if len(self._classes.get((env_id, name), [])) > 1:
             label += f" ({cls or '?'})"
         if len(self._settings[env_id, name, cls]) > 1:
             label += f" [{sha[:SHORT_HASH]}]"
+        if len(self._configs.get((env_id, name, cls, sha), [])) > 1:
+            label += f" [config {config[:SHORT_HASH] or '?'}]"
         return label
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from basis_bench.harness.agents import configs_changed
 from basis_bench.harness.claims import claims_markdown, evaluate_claims
 from basis_bench.harness.leaderboard import write_leaderboard
 from basis_bench.harness.paper_figures import FIGURES, write_paper_figures
@@ -22,10 +23,29 @@ PAPER_PROFILE = "paper"
 
 def claims_section(paper: list[dict]) -> str:
     """The paper profile's section on the paper's claims (a level-3 heading: it sits under
-    ``## paper profile``), with links to the figures."""
+    ``## paper profile``), the records made before a default changed, and links to the
+    figures."""
     links = [f"![{name[:-4]}](figures/{name})" for name, _ in FIGURES]
     heading = "### The paper's claims (`paper` profile)"
-    return claims_markdown(evaluate_claims(paper), heading=heading) + "\n".join(links) + "\n"
+    claims = claims_markdown(evaluate_claims(paper), heading=heading)
+    return claims + _changed_configs(paper) + "\n".join(links) + "\n"
+
+
+def _changed_configs(paper: list[dict]) -> str:
+    """A list of the agents whose records were made at another config than today's (empty
+    when there are none): their rows and the claims that read them are the old config's."""
+    changed = configs_changed(paper)
+    if not changed:
+        return ""
+    lines = [
+        "**Records made before a default changed**: these rows, and the claims that read them, "
+        "are at the config the records name, not today's, until a rerun of their sweep redoes "
+        "them:",
+        "",
+    ]
+    for (agent, env_id), (n, fields) in changed.items():
+        lines.append(f"* {env_id}, `{agent}`: {n} records ({', '.join(fields)})")
+    return "\n".join(lines) + "\n\n"
 
 
 def write_board(records: list[dict], out: str | Path, *, plots: bool = True) -> list[Path]:

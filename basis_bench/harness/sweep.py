@@ -52,7 +52,6 @@ from __future__ import annotations
 import contextlib
 import errno
 import functools
-import json
 import os
 import re
 import shlex
@@ -69,7 +68,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.markup import escape
 
-from basis_bench.harness.agents import resolve_agent
+from basis_bench.harness.agents import resolve_agent, todays_config
 from basis_bench.harness.backends import (
     SweepAborted,
     check_backend,
@@ -214,14 +213,7 @@ def _agent_config(spec: SweepSpec, cell: Cell, cache: dict) -> dict | None:
     record of another config is stale: the card's defaults are not part of the settings."""
     key = (cell.agent, cell.env_id)
     if key not in cache:
-        config_class = getattr(resolve_agent(cell.agent), "config_class", None)
-        config = None
-        if config_class is not None:
-            overrides = spec.agent_configs.get(cell.agent, {})
-            config = json.loads(
-                json.dumps(config_class.for_env(cell.env_id, **overrides).to_dict())
-            )
-        cache[key] = config
+        cache[key] = todays_config(cell.agent, cell.env_id, spec.agent_configs.get(cell.agent))
     return cache[key]
 
 

@@ -19,11 +19,14 @@ manifest). Every problem is listed:
 
 **Warnings** (printed, not failures): records made with other package versions than the
 installed ones (their numbers may differ from a rerun here), records without the agent's code
-version (made before it was recorded).
+version (made before it was recorded), records of a registered agent whose config is not the
+one it runs with today (:func:`~basis_bench.harness.agents.todays_config`: a default changed
+since; a rerun of the sweep redoes them).
 
 With ``recompute``, cells are rerun and compared (:mod:`basis_bench.harness.recompute`).
 Files are read as JSON (and the references' arrays with ``allow_pickle=False``) only: no pickle
-and no agent code runs, except the agents a recompute reruns.
+and no agent code runs, except the agents a recompute reruns (the config warning reads the
+registered agents' config classes, which are the package's own).
 """
 
 from __future__ import annotations
@@ -215,7 +218,26 @@ def _warnings(candidates: list[Candidate]) -> list[str]:
             f"{no_code} record(s) carry no agent code version (provenance.agent_code: made "
             "before basis-bench recorded it); rerun them to record it"
         )
-    return lines
+    return lines + _config_warnings(candidates)
+
+
+def _config_warnings(candidates: list[Candidate]) -> list[str]:
+    """Per sweep, agent and env: records whose agent config is not today's."""
+    from basis_bench.harness.agents import configs_changed
+
+    by_sweep: dict = defaultdict(list)
+    for candidate in candidates:
+        by_sweep[candidate.sweep_dir].append(candidate.record)
+    return [
+        f"{sweep}: {n} record(s) of {agent} on {env_id} were made at another config than "
+        f"today's ({_listed(fields)}: a default changed since); a rerun of the sweep redoes them"
+        for sweep, records in sorted(by_sweep.items())
+        for (agent, env_id), (n, fields) in configs_changed(records).items()
+    ]
+
+
+def _listed(fields: list[str]) -> str:
+    return ", ".join(sorted(fields)) + (" differs" if len(fields) == 1 else " differ")
 
 
 def check_folder(folder: str | Path) -> FolderCheck:
