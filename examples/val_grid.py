@@ -98,7 +98,7 @@ STAGES: dict[str, dict[str, tuple[str, dict]]] = {
     },
     # The IRL rates that followed BASIS's without a grid of their own: mt-irl's and
     # basis-no-pretrain's fit (BASIS's, at 3e-3 / 3e-2 now) half a decade either side, and
-    # basis-no-sf's grid one step past its top (1e-3); as stage 2.
+    # basis-no-sf's grid one step past its top (1e-3); 10,000 demonstrations, seeds 0-4.
     "stage4": {
         **{f"MTIRL_LR_{v:.0e}": ("mt-irl", _lr("mt-irl", v)) for v in (1e-3, 3e-3, 1e-2)},
         **{
@@ -108,7 +108,7 @@ STAGES: dict[str, dict[str, tuple[str, dict]]] = {
         **{f"NOSF_LR_{v:.0e}": ("basis-no-sf", {"irl_learning_rate": v}) for v in (1e-3, 3e-3)},
     },
     # Stage 4's winners at the edges of their grids (mt-irl's lowest, basis-no-sf's highest),
-    # one step further; as stage 2, 5 seeds like stage 4's final table.
+    # one step further; as stage 4.
     "stage5": {
         "MTIRL_LR_3e_04": ("mt-irl", _lr("mt-irl", 3e-4)),
         "NOSF_LR_1e_02": ("basis-no-sf", {"irl_learning_rate": 1e-2}),
