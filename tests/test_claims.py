@@ -103,6 +103,22 @@ def test_a_clear_win_is_confirmed_a_clear_loss_refuted():
     assert all(c.interval.low > 0 for c in one.comparisons)
 
 
+def test_the_claims_read_one_config_per_agent_the_newest():
+    """basis-no-sf rerun at a new default on seeds 0-1 only: the claims read those two seeds
+    (too few: inconclusive), not a mix of the old config's wins and the new one's."""
+    rows = world(basis_wins, noise=1.0)
+    for r in rows:
+        if r["agent"] == "basis-no-sf":
+            new = r["seed"] < 2
+            r.update(config_hash="new" if new else "old", created=f"2026-12-2{4 if new else 3}")
+    seven = result(evaluate(rows), "7a").judged[0]
+    assert {c.seeds for c in seven.comparisons} == {(0, 1)}
+    assert seven.verdict == INCONCLUSIVE
+    for r in rows:  # one config: every seed is read
+        r.pop("config_hash", None)
+    assert result(evaluate(rows), "7a").verdict == CONFIRMED
+
+
 def test_a_verdict_names_the_rivals_without_records():
     """A sweep in progress: claims 1 and 2 are judged on the rivals that have records, and say
     which have none (mt-irl's cells come last)."""

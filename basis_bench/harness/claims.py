@@ -302,15 +302,35 @@ def _number(value) -> bool:
     )
 
 
+def _newest_config(rows: list[dict]) -> list[dict]:
+    """``rows`` less, per (env, agent) whose rows hold several agent configs (a default changed
+    between them), those of every config but the one of the newest row (``created``)."""
+    newest: dict[tuple, tuple[str, str]] = {}
+    for row in rows:
+        if row.get("config_hash") is None:
+            continue
+        key = (row.get("env_id"), row.get("agent"))
+        mine = (str(row.get("created") or ""), str(row.get("config_hash")))
+        newest[key] = max(newest.get(key, mine), mine)
+    return [
+        r
+        for r in rows
+        if r.get("config_hash") is None
+        or str(r["config_hash"]) == newest[r.get("env_id"), r.get("agent")][1]
+    ]
+
+
 class _Values:
-    """``(env, agent, n_demos, key) -> {seed: value}`` of the ok test-task rows."""
+    """``(env, agent, n_demos, key) -> {seed: value}`` of the ok test-task rows, of one agent
+    config per (env, agent): the newest row's (:func:`_newest_config`)."""
 
     def __init__(self, rows: list[dict]):
         self.values: dict[tuple, dict[int, float]] = defaultdict(dict)
-        ordered = sorted(rows, key=lambda r: (str(r.get("settings_hash")), str(r["cell_id"])))
+        rows = [r for r in rows if r.get("status") == "ok" and r.get("task", "test") == "test"]
+        ordered = sorted(
+            _newest_config(rows), key=lambda r: (str(r.get("settings_hash")), str(r["cell_id"]))
+        )
         for row in ordered:
-            if row.get("status") != "ok" or row.get("task", "test") != "test":
-                continue
             for key, value in row.items():
                 if _number(value):
                     place = (row["env_id"], row["agent"], int(row["n_demos"]), key)
@@ -604,7 +624,9 @@ def evaluate_claims(
     and any other env of the records), in claim then domain order. ``records``: result
     records or their flat rows (:func:`~basis_bench.harness.frame.flat_record`); the ok
     records of the test task count, one per (env, agent, count, seed) (of two, the first by
-    settings hash and cell id). Deterministic: every interval's bootstrap has seed 0."""
+    settings hash and cell id), of one agent config per (env, agent): where a default changed
+    between an agent's records, the config of its newest record (the others' seeds are left
+    out, not mixed in). Deterministic: every interval's bootstrap has seed 0."""
     values = _Values(_rows(records))
     domains = list(envs) if envs is not None else [*ENV_IDS, *sorted(values.envs() - set(ENV_IDS))]
     results = []
@@ -646,7 +668,8 @@ CAPTION = (
     "inconclusive (the "
     "count is picked after seeing the data, so this favours the claim). **Not run**: no "
     "records of BASIS or of its rivals for that domain and metric. The shown comparison is "
-    "the deciding one (the weakest win, the worst loss)."
+    "the deciding one (the weakest win, the worst loss). Where a default changed between an "
+    "agent's records, only those of its newest config count."
 )
 
 

@@ -13,7 +13,8 @@ DataFrame (pandas is not a dependency of basis-bench: install it to use this one
 
 Columns: the cell (``cell_id``, ``env_id``, ``task``, ``agent`` (the agent's name),
 ``agent_class``, ``agent_spec`` (as the command line gave it), ``n_demos``, ``seed``),
-``status``, ``profile``, ``settings_hash`` (8 hex digits, as on the leaderboard), the metrics of
+``status``, ``profile``, ``settings_hash`` and ``config_hash`` (8 hex digits each, as on the
+leaderboard; the config's is null for a record without one), the metrics of
 :data:`METRIC_COLUMNS` (null where absent) and any other number of ``metrics``, each under its
 own name (``behaviour_tv`` for the behaviour's TV distance), the
 per-episode returns as lists (``agent_returns``, ``expert_returns``, ``ceiling_returns``,
@@ -28,7 +29,13 @@ from __future__ import annotations
 import warnings
 from pathlib import Path
 
-from basis_bench.harness.leaderboard import PER_EPISODE, SHORT_HASH, load_results, settings_hash
+from basis_bench.harness.leaderboard import (
+    PER_EPISODE,
+    SHORT_HASH,
+    config_hash,
+    load_results,
+    settings_hash,
+)
 from basis_bench.harness.records import OK_METRICS, REWARD_METRICS
 
 __all__ = ["METRIC_COLUMNS", "flat_record", "load_records_frame", "load_records_table"]
@@ -64,6 +71,7 @@ def flat_record(record: dict) -> dict:
         "status": record["status"],
         "profile": record.get("profile"),
         "settings_hash": settings_hash(record)[:SHORT_HASH],
+        "config_hash": config_hash(record)[:SHORT_HASH] if agent.get("config") else None,
     }
     metrics = record.get("metrics") or {}
     row.update({key: metrics.get(key) for key in METRIC_COLUMNS})
