@@ -33,14 +33,14 @@ def claims_section(paper: list[dict]) -> str:
 
 def _changed_configs(paper: list[dict]) -> str:
     """A list of the agents whose records were made at another config than today's (empty
-    when there are none): their rows and the claims that read them are the old config's."""
+    when there are none)."""
     changed = configs_changed(paper)
     if not changed:
         return ""
     lines = [
-        "**Records made before a default changed**: these rows, and the claims that read them, "
-        "are at the config the records name, not today's, until a rerun of their sweep redoes "
-        "them:",
+        "**Records made before a default changed** (at the config they name, not today's; "
+        "where newer records of the agent exist, the rows are split by config and the claims "
+        "read the newest only; a rerun of their sweep redoes them):",
         "",
     ]
     for (agent, env_id), (n, fields) in changed.items():
