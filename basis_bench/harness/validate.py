@@ -35,6 +35,7 @@ from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from basis_bench.harness.agents import configs_changed
 from basis_bench.harness.consistency import close
 from basis_bench.harness.recompute import Candidate
 from basis_bench.harness.records import (
@@ -223,8 +224,6 @@ def _warnings(candidates: list[Candidate]) -> list[str]:
 
 def _config_warnings(candidates: list[Candidate]) -> list[str]:
     """Per sweep, agent and env: records whose agent config is not today's."""
-    from basis_bench.harness.agents import configs_changed
-
     by_sweep: dict = defaultdict(list)
     for candidate in candidates:
         by_sweep[candidate.sweep_dir].append(candidate.record)
@@ -237,7 +236,7 @@ def _config_warnings(candidates: list[Candidate]) -> list[str]:
 
 
 def _listed(fields: list[str]) -> str:
-    return ", ".join(sorted(fields)) + (" differs" if len(fields) == 1 else " differ")
+    return ", ".join(fields) + (" differs" if len(fields) == 1 else " differ")
 
 
 def check_folder(folder: str | Path) -> FolderCheck:
