@@ -5,11 +5,13 @@ Each candidate is a registered agent with some config fields overridden, importa
 stage and print its table (mean over seeds and demonstration counts, then per count)::
 
     python examples/val_grid.py STAGE [--seeds 3] [--demos 100,10000] [--results DIR] [--workers 1]
+                                      [--env BasisFruit-v1]
 
-which is ``basis-bench run --profile quick --task val --demos ... --seeds ... --agent
+which is ``basis-bench run --profile quick --envs ENV --task val --demos ... --seeds ... --agent
 examples/val_grid.py:NAME ...`` (quick's budgets and evaluation sizes, one worker unless
-``--workers`` says otherwise) followed by the table. ``docs/decisions.md`` records the stages
-that chose the defaults.
+``--workers`` says otherwise) followed by the table. The driving envs have no quick budgets, so
+there quick means the paper budgets with quick's evaluation sizes. ``docs/decisions.md``
+records the stages that chose the defaults.
 """
 
 from __future__ import annotations
@@ -27,19 +29,23 @@ HERE = Path(__file__).resolve()
 
 
 def candidate(agent: str, name: str, overrides: dict) -> type:
-    """A subclass of registered ``agent`` whose config defaults to ``overrides``."""
+    """A subclass of registered ``agent`` whose config defaults to ``overrides``; it shares the
+    registered agent's pre-trained states where its overrides leave pre-training alone."""
     base = get_agent_class(agent)
 
     def _resolve_config(self, config):
         return base._resolve_config(self, {**overrides, **dict(config or {})})
 
-    return type(name, (base,), {"_resolve_config": _resolve_config, "__module__": __name__})
+    namespace = {"_resolve_config": _resolve_config, "__module__": __name__, "pretrains_as": base}
+    return type(name, (base,), namespace)
 
 
 def _lr(agent: str, value: float) -> dict:
     """One learning-rate knob per agent (BASIS's w_e rate kept at 10x its psi_e rate)."""
     if agent in ("basis", "basis-no-pretrain", "mt-irl"):  # BASIS's IRL fit
         return {"irl_learning_rate": value, "irl_w_learning_rate": 10 * value}
+    if agent == "basis-no-sf":  # its ``learning_rate`` is pre-training's
+        return {"irl_learning_rate": value}
     return {"learning_rate": value}
 
 
@@ -113,6 +119,37 @@ STAGES: dict[str, dict[str, tuple[str, dict]]] = {
         "MTIRL_LR_3e_04": ("mt-irl", _lr("mt-irl", 3e-4)),
         "NOSF_LR_1e_02": ("basis-no-sf", {"irl_learning_rate": 1e-2}),
     },
+    # The driving envs' IRL rates, which were Fruit's choices: every agent but mt-irl at today's
+    # rate and half a decade either side, on Roundabout's val task (``--env
+    # BasisRoundabout-v0``; Highway shares the driving defaults), 10,000 demonstrations, seeds
+    # 0-2.
+    "stage6": {
+        f"DRIVING_{label}_LR_{v:.0e}": (agent, _lr(agent, v))
+        for label, agent, values in (
+            ("BC", "bc", (1e-3, 3e-3, 1e-2)),
+            ("BASIS", "basis", (1e-3, 3e-3, 1e-2)),
+            ("NOPRETRAIN", "basis-no-pretrain", (1e-3, 3e-3, 1e-2)),
+            ("NOSF", "basis-no-sf", (1e-3, 3e-3, 1e-2)),
+            ("IQLEARN", "iq-learn", (1e-4, 3e-4, 1e-3)),
+            ("IQLEARN_OFFLINE", "iq-learn-offline", (3e-4, 1e-3, 3e-3)),
+            ("IQL", "iql", (1e-3, 3e-3, 1e-2)),
+        )
+        for v in values
+    },
+    # Stage 6's winners at an edge of their grids, one step further (as stage 5 for Fruit).
+    "stage8": {
+        "DRIVING_BC_LR_3e_04": ("bc", _lr("bc", 3e-4)),
+        "DRIVING_BASIS_LR_3e_04": ("basis", _lr("basis", 3e-4)),
+        "DRIVING_NOSF_LR_3e_02": ("basis-no-sf", _lr("basis-no-sf", 3e-2)),
+        "DRIVING_IQLEARN_LR_3e_05": ("iq-learn", _lr("iq-learn", 3e-5)),
+    },
+    # Stage 8's bc won again at the edge: one more step.
+    "stage9": {"DRIVING_BC_LR_1e_04": ("bc", _lr("bc", 1e-4))},
+    # mt-irl's driving IRL rate, as stage 6 (apart: its pre-training reads 100,000 expert
+    # transitions of the pre-training tasks, 2.7 CPU h of demonstrations on Roundabout).
+    "stage7": {
+        f"DRIVING_MTIRL_LR_{v:.0e}": ("mt-irl", _lr("mt-irl", v)) for v in (3e-4, 1e-3, 3e-3)
+    },
 }
 for _stage in STAGES.values():
     for _name, (_agent, _overrides) in _stage.items():
@@ -170,11 +207,13 @@ def main(argv=None) -> int:
     parser.add_argument("--demos", default="100,10000")
     parser.add_argument("--results", default="results")
     parser.add_argument("--workers", default="1")
+    parser.add_argument("--env", default="BasisFruit-v1", help="the env (quick's: Fruit)")
     parser.add_argument("--summary-only", action="store_true")
     args = parser.parse_args(argv)
     name = f"val-grid-{args.stage}"
     if not args.summary_only:
-        run = ["run", "--profile", "quick", "--task", "val", "--demos", args.demos]
+        run = ["run", "--profile", "quick", "--envs", args.env, "--task", "val"]
+        run += ["--demos", args.demos]
         run += ["--seeds", args.seeds, "--results", args.results, "--name", name, "--quiet"]
         run += ["--workers", args.workers, "--no-leaderboard"]
         for n in names(args.stage):

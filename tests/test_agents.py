@@ -575,6 +575,23 @@ def test_pretrain_or_load_caches_by_pretraining_config(tmp_path):
     assert cache_path(make_agent("basis", FRUIT, 1, config), suite2, tmp_path) != first.path
 
 
+def test_a_variant_that_pretrains_as_its_base_shares_the_base_states(tmp_path):
+    config = {**TINY[FRUIT], "num_envs": 4}
+    suite = make_pretraining_suite(FRUIT, env_steps=64, seed=0)
+    base = make_agent("basis", FRUIT, 0, config)
+    Variant = type("Variant", (BasisAgent,), {})
+    Sharing = type("Sharing", (BasisAgent,), {"pretrains_as": BasisAgent})
+    assert cache_path(Variant(FRUIT, 0, config), suite, tmp_path) != cache_path(
+        base, suite, tmp_path
+    )
+    assert cache_path(Sharing(FRUIT, 0, config), suite, tmp_path) == cache_path(
+        base, suite, tmp_path
+    )
+    Foreign = type("Foreign", (BasisAgent,), {"pretrains_as": _NoAct})
+    with pytest.raises(TypeError, match="pretrains_as: _NoAct is not a class it derives from"):
+        cache_path(Foreign(FRUIT, 0, config), suite, tmp_path)
+
+
 def test_states_load_with_weights_only(tmp_path):
     state = {"net": {"w": torch.ones(2)}, "num_tasks": torch.tensor(3)}
     path = save_state(state, tmp_path / "s.pt")

@@ -190,10 +190,20 @@ class BasisNoSFAgent(MultiTaskPretraining, ActsInBatches, Agent):
         return q[np.arange(len(a)), a] - self.config.gamma * next_v
 
 
+@dataclass(frozen=True)
+class NoPretrainConfig(BasisConfig):
+    """:class:`BasisConfig` of ``basis-no-pretrain``, with per-env defaults of its own (its
+    card's ``agent_defaults["basis-no-pretrain"]``): its IRL rates are chosen on val apart from
+    BASIS's (``docs/decisions.md``)."""
+
+    DEFAULTS_KEY: ClassVar[str] = "basis-no-pretrain"
+
+
 class BasisNoPretrainAgent(NoPretraining, BasisAgent):
     """BASIS's IRL (BC + ITD) from a random initialisation (see the module docstring)."""
 
     name: ClassVar[str] = "basis-no-pretrain"
+    config_class: ClassVar[type] = NoPretrainConfig
 
     def _initial_irl(self, demos: DemoArrays):
         num_tasks = len(task_space(self.env_id).train)

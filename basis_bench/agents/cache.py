@@ -14,9 +14,10 @@ load: a corrupt or truncated state is reported through ``warn`` as ``corrupt: <p
 mismatch); rebuilding`` and pre-trained again (a state of an older tree, without a checksum,
 as ``no checksum: ...``). The file name is
 ``<agent>-<env>-s<seed>-<key sha256 prefix>.pt``; the key (:func:`cache_key`) holds the agent's
-name and class, env id, agent seed, the suite's task count, budget and seed, and the agent's
-:meth:`~basis_bench.agents.protocol.Agent.pretrain_key` (its pre-training config) and, for an agent
-that ``uses_pretraining_demonstrations``, their collection seed.
+name and class (the class it ``pretrains_as``, where it names one), env id, agent seed, the
+suite's task count, budget and seed, and the agent's
+:meth:`~basis_bench.agents.protocol.Agent.pretrain_key` (its pre-training config) and, for an
+agent that ``uses_pretraining_demonstrations``, their collection seed.
 """
 
 from __future__ import annotations
@@ -71,10 +72,15 @@ class PretrainResult:
 
 def cache_key(agent: Agent, suite: PretrainingSuite) -> dict:
     """The JSON-ready key of a pre-trained state (see the module docstring)."""
+    cls = agent.pretrains_as or type(agent)
+    if not isinstance(agent, cls):
+        raise TypeError(
+            f"{type(agent).__name__}.pretrains_as: {cls.__name__} is not a class it derives from"
+        )
     return {
         "format": CACHE_FORMAT,
         "agent": agent.name,
-        "class": f"{type(agent).__module__}:{type(agent).__qualname__}",
+        "class": f"{cls.__module__}:{cls.__qualname__}",
         "env_id": suite.env_id,
         "seed": agent.seed,
         "suite": {"num_tasks": suite.num_tasks, "env_steps": suite.env_steps, "seed": suite.seed},

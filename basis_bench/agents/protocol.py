@@ -285,6 +285,11 @@ class Agent:
     (``suite.expert_demonstrations``), as many transitions per task as its config's
     ``pretrain_demo_transitions``: the harness collects them before the cells run, and its
     records and cached states name that demonstration set."""
+    pretrains_as: ClassVar[type | None] = None
+    """For a subclass that changes only settings pre-training does not read (an IRL rate, as
+    ``examples/val_grid.py``'s candidates): the agent class whose pre-trained states it shares.
+    Its cache key names that class, so it loads the states the class pre-trained (the
+    :meth:`pretrain_key` still has to match)."""
 
     def __init__(self, env_id: str, seed: int, config=None):
         env_card(env_id)  # an unknown env raises

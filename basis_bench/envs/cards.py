@@ -27,10 +27,21 @@ _DRIVING_PRETRAINING = dict(
 # checkpoints around a plateau of 3.6; at 5e-5 they plateau at 7.0. basis-no-sf's plateau was
 # the same at 1.5e-4 and 5e-4 and lower at 1.5e-3. Highway shares them without a grid of its
 # own; BASIS's Highway curve at 5e-5 (seed 1) rises to a plateau without such swings.
+# IRL learning rates (the `irl_` fields; bc's and iq-learn's `learning_rate`): chosen on
+# Roundabout's val task (examples/val_grid.py stages 6 and 8, docs/decisions.md 2026-12-24);
+# where none is given here the agent keeps its Fruit-chosen default, which won there too.
+# Highway shares them.
 _DRIVING_AGENTS = {
-    "basis": dict(_DRIVING_PRETRAINING, learning_rate=5e-5),
-    "basis-no-sf": dict(_DRIVING_PRETRAINING, learning_rate=5e-4),
-    "iq-learn": dict(gamma=0.9, num_envs=2, random_steps=100),
+    "basis": dict(
+        _DRIVING_PRETRAINING, learning_rate=5e-5, irl_learning_rate=1e-3, irl_w_learning_rate=1e-2
+    ),
+    # basis-no-pretrain never pre-trains; it keeps BASIS's fields so that its config is BASIS's
+    # but for the IRL rates chosen for it.
+    "basis-no-pretrain": dict(_DRIVING_PRETRAINING, learning_rate=5e-5),
+    "basis-no-sf": dict(_DRIVING_PRETRAINING, learning_rate=5e-4, irl_learning_rate=1e-2),
+    "bc": dict(learning_rate=3e-4),
+    "iq-learn": dict(gamma=0.9, num_envs=2, random_steps=100, learning_rate=1e-4),
+    "iq-learn-offline": dict(gamma=0.9, num_envs=2, random_steps=100),
     "iql": dict(gamma=0.9),
     # mt-irl's pre-training rates: the lowest held-out BC loss on the pre-training tasks'
     # demonstrations over 1e-4 .. 3e-3 on Roundabout (seed 0; docs/decisions.md); Highway

@@ -113,12 +113,14 @@ class IQLearnConfig(AgentConfig):
 
 @dataclass(frozen=True)
 class IQLearnOfflineConfig(IQLearnConfig):
-    """:class:`IQLearnConfig` of ``iq-learn-offline``: ``online`` is False and its learning
-    rate its own, chosen on val (the same per-env defaults otherwise)."""
+    """:class:`IQLearnConfig` of ``iq-learn-offline``: ``online`` is False, and its learning
+    rate and per-env defaults (its card's ``agent_defaults["iq-learn-offline"]``) are its own,
+    chosen on val."""
 
     learning_rate: float = 1e-3  # ours: chosen on val of 1e-4, 3e-4, 1e-3
     online: bool = False
 
+    DEFAULTS_KEY: ClassVar[str] = "iq-learn-offline"
     ONLINE: ClassVar[bool] = False
 
 
