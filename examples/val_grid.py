@@ -136,6 +136,11 @@ STAGES: dict[str, dict[str, tuple[str, dict]]] = {
         )
         for v in values
     },
+    # mt-irl's driving IRL rate, as stage 6 (apart: its pre-training reads 100,000 expert
+    # transitions of the pre-training tasks, 2.7 CPU h of demonstrations on Roundabout).
+    "stage7": {
+        f"DRIVING_MTIRL_LR_{v:.0e}": ("mt-irl", _lr("mt-irl", v)) for v in (3e-4, 1e-3, 3e-3)
+    },
     # Stage 6's winners at an edge of their grids, one step further (as stage 5 for Fruit).
     "stage8": {
         "DRIVING_BC_LR_3e_04": ("bc", _lr("bc", 3e-4)),
@@ -145,11 +150,6 @@ STAGES: dict[str, dict[str, tuple[str, dict]]] = {
     },
     # Stage 8's bc won again at the edge: one more step.
     "stage9": {"DRIVING_BC_LR_1e_04": ("bc", _lr("bc", 1e-4))},
-    # mt-irl's driving IRL rate, as stage 6 (apart: its pre-training reads 100,000 expert
-    # transitions of the pre-training tasks, 2.7 CPU h of demonstrations on Roundabout).
-    "stage7": {
-        f"DRIVING_MTIRL_LR_{v:.0e}": ("mt-irl", _lr("mt-irl", v)) for v in (3e-4, 1e-3, 3e-3)
-    },
 }
 for _stage in STAGES.values():
     for _name, (_agent, _overrides) in _stage.items():

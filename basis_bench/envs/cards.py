@@ -28,9 +28,9 @@ _DRIVING_PRETRAINING = dict(
 # the same at 1.5e-4 and 5e-4 and lower at 1.5e-3. Highway shares them without a grid of its
 # own; BASIS's Highway curve at 5e-5 (seed 1) rises to a plateau without such swings.
 # IRL learning rates (the `irl_` fields; bc's and iq-learn's `learning_rate`): chosen on
-# Roundabout's val task (examples/val_grid.py stages 6 and 8, docs/decisions.md 2026-12-24);
-# where none is given here the agent keeps its Fruit-chosen default, which won there too.
-# Highway shares them.
+# Roundabout's val task (examples/val_grid.py stages 6, 8 and 9, docs/decisions.md 2026-12-24);
+# where none is given here the agent keeps its Fruit-chosen default, which won there too (mt-irl:
+# stage 7, not yet run to the end). Highway shares them.
 _DRIVING_AGENTS = {
     "basis": dict(
         _DRIVING_PRETRAINING, learning_rate=5e-5, irl_learning_rate=1e-3, irl_w_learning_rate=1e-2
