@@ -100,7 +100,7 @@ STAGES: dict[str, dict[str, tuple[str, dict]]] = {
             "iql",
             {**_lr("iql", 1e-2), "readout": "reward+shifted_q"},
         ),
-        **{f"NOSF_LR_{v:.0e}": ("basis-no-sf", {"irl_learning_rate": v}) for v in (3e-4, 1e-3)},
+        **{f"NOSF_LR_{v:.0e}": ("basis-no-sf", _lr("basis-no-sf", v)) for v in (3e-4, 1e-3)},
     },
     # The IRL rates that followed BASIS's without a grid of their own: mt-irl's and
     # basis-no-pretrain's fit (BASIS's, at 3e-3 / 3e-2 now) half a decade either side, and
@@ -111,13 +111,13 @@ STAGES: dict[str, dict[str, tuple[str, dict]]] = {
             f"NOPRETRAIN_LR_{v:.0e}": ("basis-no-pretrain", _lr("basis-no-pretrain", v))
             for v in (1e-3, 3e-3, 1e-2)
         },
-        **{f"NOSF_LR_{v:.0e}": ("basis-no-sf", {"irl_learning_rate": v}) for v in (1e-3, 3e-3)},
+        **{f"NOSF_LR_{v:.0e}": ("basis-no-sf", _lr("basis-no-sf", v)) for v in (1e-3, 3e-3)},
     },
     # Stage 4's winners at the edges of their grids (mt-irl's lowest, basis-no-sf's highest),
     # one step further; as stage 4.
     "stage5": {
         "MTIRL_LR_3e_04": ("mt-irl", _lr("mt-irl", 3e-4)),
-        "NOSF_LR_1e_02": ("basis-no-sf", {"irl_learning_rate": 1e-2}),
+        "NOSF_LR_1e_02": ("basis-no-sf", _lr("basis-no-sf", 1e-2)),
     },
     # The driving envs' IRL rates, which were Fruit's choices: every agent but mt-irl at today's
     # rate and half a decade either side, on Roundabout's val task (``--env

@@ -31,17 +31,17 @@ _DRIVING_PRETRAINING = dict(
 # Roundabout's val task (examples/val_grid.py stages 6, 8 and 9, docs/decisions.md 2026-12-24);
 # where none is given here the agent keeps its Fruit-chosen default, which won there too (mt-irl:
 # stage 7, not yet run to the end). Highway shares them.
+_DRIVING_BASIS = dict(_DRIVING_PRETRAINING, learning_rate=5e-5)
+_DRIVING_IQ_LEARN = dict(gamma=0.9, num_envs=2, random_steps=100)
 _DRIVING_AGENTS = {
-    "basis": dict(
-        _DRIVING_PRETRAINING, learning_rate=5e-5, irl_learning_rate=1e-3, irl_w_learning_rate=1e-2
-    ),
+    "basis": dict(_DRIVING_BASIS, irl_learning_rate=1e-3, irl_w_learning_rate=1e-2),
     # basis-no-pretrain never pre-trains; it keeps BASIS's fields so that its config is BASIS's
     # but for the IRL rates chosen for it.
-    "basis-no-pretrain": dict(_DRIVING_PRETRAINING, learning_rate=5e-5),
+    "basis-no-pretrain": _DRIVING_BASIS,
     "basis-no-sf": dict(_DRIVING_PRETRAINING, learning_rate=5e-4, irl_learning_rate=1e-2),
     "bc": dict(learning_rate=3e-4),
-    "iq-learn": dict(gamma=0.9, num_envs=2, random_steps=100, learning_rate=1e-4),
-    "iq-learn-offline": dict(gamma=0.9, num_envs=2, random_steps=100),
+    "iq-learn": dict(_DRIVING_IQ_LEARN, learning_rate=1e-4),
+    "iq-learn-offline": _DRIVING_IQ_LEARN,
     "iql": dict(gamma=0.9),
     # mt-irl's pre-training rates: the lowest held-out BC loss on the pre-training tasks'
     # demonstrations over 1e-4 .. 3e-3 on Roundabout (seed 0; docs/decisions.md); Highway
