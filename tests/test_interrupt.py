@@ -168,3 +168,25 @@ def test_a_pool_worker_ends_on_a_sigterm_that_lands_in_a_finalizer():
     assert done.stdout.strip() == "cleaned up" and done.stderr == "", done.stderr
     # not the 60 s sleep (the bound leaves room for the import on a loaded machine: 9.6 s seen)
     assert time.perf_counter() - start < 45
+
+
+def test_a_signal_while_a_record_is_written_stops_the_sweep_after_the_write():
+    """The stop message counts records from what the driver wrote and said: a signal landing
+    between a record's write and its ``ok`` line (seen once in CI: 2 records, 1 line) is held
+    until both are done, then raised."""
+    from basis_bench.harness.sweep import _SIGNALS_WAIT, _interrupt_on_signals, _Signalled
+
+    steps = []
+    with pytest.raises(_Signalled, match="SIGTERM"), _interrupt_on_signals():
+        with _SIGNALS_WAIT:
+            signal.raise_signal(signal.SIGTERM)
+            steps.append("written")
+            with _SIGNALS_WAIT:  # nested: held until the outermost ends
+                steps.append("counted")
+            steps.append("announced")
+        steps.append("after")  # never reached: the stop is raised on leaving
+    assert steps == ["written", "counted", "announced"]
+    with pytest.raises(_Signalled), _interrupt_on_signals():  # outside: raised at once
+        signal.raise_signal(signal.SIGINT)
+        steps.append("never")
+    assert steps[-1] == "announced" and _SIGNALS_WAIT.held is None

@@ -670,6 +670,10 @@ class _Run:
                 self.display.event(kind, cell_id, a, b)
 
     def _record(self, cell_id: str, record: dict) -> None:
+        with _SIGNALS_WAIT:  # the record, its count and its line: all of them or none
+            self._write_record(cell_id, record)
+
+    def _write_record(self, cell_id: str, record: dict) -> None:
         path = record_path(self.sweep_dir, Cell.from_dict(record["cell"]))
         try:
             atomic_write_json(path, record)
@@ -765,6 +769,35 @@ class _Signalled(KeyboardInterrupt):
     """Raised by the sweep's SIGINT and SIGTERM handler; ``args[0]`` is the signal's name."""
 
 
+class _SignalsWait:
+    """While entered, the sweep's signal handlers (stop, time limit) hold their exception and
+    raise it on leaving: a record written but not yet counted or announced would make the stop
+    message disagree with the disk. Writing a record takes milliseconds."""
+
+    def __init__(self) -> None:
+        self.depth = 0
+        self.held: KeyboardInterrupt | None = None
+
+    def deliver(self, stop: KeyboardInterrupt) -> None:
+        if self.depth == 0:
+            raise stop
+        if self.held is None:
+            self.held = stop
+
+    def __enter__(self) -> None:
+        self.depth += 1
+
+    def __exit__(self, *exc_info) -> None:
+        self.depth -= 1
+        if self.depth == 0 and self.held is not None:
+            held, self.held = self.held, None
+            if exc_info[0] is None:
+                raise held
+
+
+_SIGNALS_WAIT = _SignalsWait()
+
+
 @contextlib.contextmanager
 def _interrupt_on_signals():
     """SIGINT and SIGTERM raise :class:`_Signalled` in the main thread for the duration (a
@@ -779,7 +812,7 @@ def _interrupt_on_signals():
         if fired:
             return
         fired.append(signum)
-        raise _Signalled(signal.Signals(signum).name)
+        _SIGNALS_WAIT.deliver(_Signalled(signal.Signals(signum).name))
 
     previous = {}
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -803,7 +836,7 @@ def _alarm_at(deadline: float | None):
 
     def handler(signum, frame):
         signal.setitimer(signal.ITIMER_REAL, 0)
-        raise _TimeUp("time limit")
+        _SIGNALS_WAIT.deliver(_TimeUp("time limit"))
 
     previous = signal.signal(signal.SIGALRM, handler)
     signal.setitimer(signal.ITIMER_REAL, max(deadline - time.time(), 0.001))
