@@ -8,6 +8,7 @@ import functools
 import json
 import pathlib
 import re
+import time
 import types
 
 import gymnasium as gym
@@ -590,6 +591,37 @@ def test_a_variant_that_pretrains_as_its_base_shares_the_base_states(tmp_path):
     Foreign = type("Foreign", (BasisAgent,), {"pretrains_as": _NoAct})
     with pytest.raises(TypeError, match="pretrains_as: _NoAct is not a class it derives from"):
         cache_path(Foreign(FRUIT, 0, config), suite, tmp_path)
+
+
+def test_two_runs_that_need_one_state_at_once_pre_train_it_once(tmp_path):
+    """Two sweep workers starting cells of one key together: one pre-trains, the other waits on
+    the key's lock and loads that state (before the lock both pre-trained, the same bytes)."""
+    import threading
+
+    config = {**TINY[FRUIT], "num_envs": 4}
+    calls = []
+
+    class Counting(BasisAgent):
+        pretrains_as = BasisAgent
+
+        def pretrain(self, suite):
+            calls.append(self.seed)
+            time.sleep(0.5)  # long enough that the other thread asks while this one works
+            super().pretrain(suite)
+
+    results = [None, None]
+
+    def run(i):
+        suite = make_pretraining_suite(FRUIT, env_steps=64, seed=0)
+        results[i] = pretrain_or_load(Counting(FRUIT, 0, config), suite, tmp_path)
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert calls == [0] and sorted(r.cached for r in results) == [False, True]
+    assert results[0].path == results[1].path
 
 
 def test_states_load_with_weights_only(tmp_path):

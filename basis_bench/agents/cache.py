@@ -22,6 +22,7 @@ agent that ``uses_pretraining_demonstrations``, their collection seed.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import json
@@ -154,10 +155,17 @@ def pretrain_or_load(
 
     A cached state that fails its checksum is reported (``warn(message)``) and rebuilt. An
     agent whose ``pretrained_state()`` is ``None`` after pre-training (nothing to share) is
-    pre-trained every time; nothing is written for it.
+    pre-trained every time; nothing is written for it. Two processes that need one key at once
+    (two sweep workers, two val candidates that ``pretrains_as`` one class) take turns on an
+    ``flock`` on ``<state>.lock``: one pre-trains, the other then loads its state.
     """
     key = cache_key(agent, suite)
     path = cache_path(agent, suite, cache_dir)
+    with _key_lock(path):
+        return _pretrain_or_load(agent, suite, path, key, warn)
+
+
+def _pretrain_or_load(agent, suite, path: Path, key: dict, warn) -> PretrainResult:
     if path.is_file():
         problem = check_state(path)
         if problem is None:
@@ -177,3 +185,24 @@ def pretrain_or_load(
         state, path, {**key, "pretrain_seconds": seconds, "env_steps_used": suite.steps_used}
     )
     return PretrainResult(False, path, seconds, key)
+
+
+@contextlib.contextmanager
+def _key_lock(path: Path):
+    """Hold an exclusive ``flock`` on ``<path>.lock`` (created beside the state; waits for the
+    holder); nothing where ``fcntl`` or the file system's locks are missing."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path.with_name(path.name + ".lock"), os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except OSError:  # a file system without locks: pre-training twice is only slower
+            pass
+        yield
+    finally:
+        os.close(fd)  # releases the lock
