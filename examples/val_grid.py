@@ -150,6 +150,8 @@ STAGES: dict[str, dict[str, tuple[str, dict]]] = {
     },
     # Stage 8's bc won again at the edge: one more step.
     "stage9": {"DRIVING_BC_LR_1e_04": ("bc", _lr("bc", 1e-4))},
+    # Stage 7's mt-irl won at the edge of its grid (3e-3): one step further.
+    "stage10": {"DRIVING_MTIRL_LR_1e_02": ("mt-irl", _lr("mt-irl", 1e-2))},
 }
 for _stage in STAGES.values():
     for _name, (_agent, _overrides) in _stage.items():

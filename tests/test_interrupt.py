@@ -186,7 +186,8 @@ def test_a_signal_while_a_record_is_written_stops_the_sweep_after_the_write():
             steps.append("announced")
         steps.append("after")  # never reached: the stop is raised on leaving
     assert steps == ["written", "counted", "announced"]
-    with pytest.raises(_Signalled), _interrupt_on_signals():  # outside: raised at once
-        signal.raise_signal(signal.SIGINT)
+    # outside: raised at once (SIGTERM: a background test run inherits SIGINT ignored)
+    with pytest.raises(_Signalled), _interrupt_on_signals():
+        signal.raise_signal(signal.SIGTERM)
         steps.append("never")
     assert steps[-1] == "announced" and _SIGNALS_WAIT.held is None

@@ -28,9 +28,9 @@ _DRIVING_PRETRAINING = dict(
 # the same at 1.5e-4 and 5e-4 and lower at 1.5e-3. Highway shares them without a grid of its
 # own; BASIS's Highway curve at 5e-5 (seed 1) rises to a plateau without such swings.
 # IRL learning rates (the `irl_` fields; bc's and iq-learn's `learning_rate`): chosen on
-# Roundabout's val task (examples/val_grid.py stages 6, 8 and 9, docs/decisions.md 2026-12-24);
-# where none is given here the agent keeps its Fruit-chosen default, which won there too (mt-irl:
-# stage 7, not yet run to the end). Highway shares them.
+# Roundabout's val task (examples/val_grid.py stages 6 to 10, docs/decisions.md 2026-12-24);
+# where none is given here the agent keeps its Fruit-chosen default, which won there too.
+# Highway shares them.
 _DRIVING_BASIS = dict(_DRIVING_PRETRAINING, learning_rate=5e-5)
 _DRIVING_IQ_LEARN = dict(gamma=0.9, num_envs=2, random_steps=100)
 _DRIVING_AGENTS = {
@@ -48,6 +48,8 @@ _DRIVING_AGENTS = {
     # shares them, unmeasured.
     "mt-irl": dict(
         gamma=0.9,
+        irl_learning_rate=3e-3,
+        irl_w_learning_rate=3e-2,
         pretrain_batch_size=128,
         pretrain_learning_rate=3e-4,
         pretrain_w_learning_rate=3e-3,
