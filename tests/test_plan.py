@@ -405,3 +405,37 @@ def test_irl_is_planned_at_the_steps_early_stopping_used_in_the_other_sweeps(tmp
     alone = plan(spec, paths, costs, to_do=spec.cells(), stopped={})
     assert all(alone.cells[c.cell_id]["irl"] == pytest.approx(cap * 0.02) for c in spec.cells()
                if c.n_demos > 256)  # fmt: skip
+
+
+_SHARING_AGENT = """
+from basis_bench.agents.basis import BasisAgent
+
+
+class Sharing(BasisAgent):
+    pretrains_as = BasisAgent
+"""
+
+
+def test_groups_that_share_a_pretrained_state_plan_its_pretraining_once(tmp_path):
+    """A val candidate that ``pretrains_as`` BASIS loads the state BASIS's group of the same
+    seed writes: one of the two pays the pre-training, so the longest-first order starts the
+    other later instead of beside it (it would wait on the state's lock)."""
+    (tmp_path / "sharing.py").write_text(_SHARING_AGENT)
+    sharing = f"{tmp_path / 'sharing.py'}:Sharing"
+    spec = SweepSpec(("basis", sharing), ("BasisFruit-v1",), (20,), (0, 1), epic=False)
+    units = {
+        "pretrain_step_s": 0.001,
+        "pretrain_fixed_s": 1.0,
+        "irl_step_s": {"32": 0.01},
+        "eval_episode_s": 0.1,
+        "reoptimise_episode_s": 0.0,
+    }
+    costs = _costs_with({}, 0.0)
+    costs["agents"]["BasisFruit-v1"] = {"basis": units, sharing: units}
+    planned = plan(spec, Paths(tmp_path / "sweep", tmp_path), costs, to_do=spec.cells())
+    paying = {c.seed: [] for c in spec.cells()}
+    for cell in spec.cells():
+        if planned.cells[cell.cell_id]["pretraining"] > 0:
+            paying[cell.seed].append(cell.agent)
+    assert paying == {0: ["basis"], 1: ["basis"]}
+    assert planned.agents[("BasisFruit-v1", sharing)]["pretrain_cached"] == 0  # not on disk

@@ -21,10 +21,13 @@ that agent's unit costs:
 * references: the expert, random, pre-training experts' and learner's episodes of
   :func:`~basis_bench.harness.data.ensure_reference`;
 * pre-training: a fixed part plus env steps x seconds per step, for the first cell of a group
-  without a cached state; the calibration pre-trains twice, at ``CALIBRATION``'s two lengths
-  (8,000 and 64,000 env steps), and takes the slope between the two (updates start late, as
-  BASIS's do, and cost more per update over the first tens of thousands of steps, so the
-  mean cost per step of one short pre-training undercounts a long one's updates);
+  without a cached state (of the groups that share one state, as val candidates that
+  ``pretrains_as`` their agent do, the first only: the sweep then starts the others later, as
+  shorter jobs, instead of beside it, waiting on its lock); the calibration pre-trains twice,
+  at ``CALIBRATION``'s two lengths (8,000 and 64,000 env steps), and takes the slope between
+  the two (updates start late, as BASIS's do, and cost more per update over the first tens of
+  thousands of steps, so the mean cost per step of one short pre-training undercounts a long
+  one's updates);
 * IRL: gradient steps x seconds per step at the cell's demonstration count (interpolated
   between the calibrated counts, flat beyond them). The steps: the budget's cap where early
   stopping cannot stop (no rule, or a single demonstration episode), else the median that the
@@ -412,7 +415,9 @@ def _train_names(env_id: str) -> list[str]:
     return [t.name for t in task_space(env_id).train]
 
 
-def _pretrain_cached(spec: SweepSpec, paths: Paths, agent: str, env_id: str, seed: int) -> bool:
+def _pretrain_path(spec: SweepSpec, paths: Paths, agent: str, env_id: str, seed: int):
+    """Where the group's pre-trained state is cached (groups of agents that ``pretrains_as``
+    one class share it), or ``None`` for an agent that cannot say (it pre-trains)."""
     from basis_bench.agents import make_pretraining_suite
     from basis_bench.agents.cache import cache_path
     from basis_bench.harness.agents import resolve_agent
@@ -422,9 +427,9 @@ def _pretrain_cached(spec: SweepSpec, paths: Paths, agent: str, env_id: str, see
             env_id, seed, dict(spec.agent_configs.get(agent, {})) or None
         )
         suite = make_pretraining_suite(env_id, spec.budgets_for(env_id).pretrain_env_steps, seed)
-        return cache_path(instance, suite, paths.cache).is_file()
-    except Exception:  # an agent that cannot say: pre-trained
-        return False
+        return cache_path(instance, suite, paths.cache)
+    except Exception:
+        return None
 
 
 def plan(
@@ -460,14 +465,19 @@ def plan(
     measured = measured_phases(spec, paths)
     result.measured = sorted({(e, a) for a, e, _ in measured})
     stopped = stopped_steps(paths) if stopped is None else stopped
+    pretraining: set[Path] = set()  # states a group before this one pre-trains
     for (agent, env_id, _task, seed), cells in groups.items():
         row = result.agents[(env_id, agent)]
         units = costs.get("agents", {}).get(env_id, {}).get(agent)
         if (env_id, agent) in result.measured:
             units = {}  # this sweep's own records of the agent replace the unit costs
-        cached = _pretrain_cached(spec, paths, agent, env_id, seed)
+        state = _pretrain_path(spec, paths, agent, env_id, seed)
+        on_disk = state is not None and state.is_file()
+        cached = on_disk or state in pretraining  # the second loads the first one's state
+        if state is not None and not cached:
+            pretraining.add(state)
         row["to_do"] += len(cells)
-        row["pretrain_cached"] += int(cached)
+        row["pretrain_cached"] += int(on_disk)
         if units is None:
             result.missing.append((env_id, agent))
         budget = spec.budgets_for(env_id)
