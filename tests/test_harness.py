@@ -513,6 +513,20 @@ def test_a_record_of_another_agent_config_is_stale(tmp_path, monkeypatch):
     assert [reason for _, reason in plan_sweep(sweep_spec, sweep, check=False)[0]] == ["stale"]
 
 
+def test_the_cells_to_redo_are_listed_up_to_a_few_then_counted_by_reason():
+    """A rerun after a default changed redoes hundreds of cells: the first few are named, the
+    rest counted by reason, so a terminal is not flooded."""
+    from basis_bench.harness.sweep import REDO_LINES, _print_redone
+
+    cells = tiny_spec(["bc"], demos=(20,), seeds=tuple(range(REDO_LINES + 5))).cells()
+    reasons = ["stale"] * (REDO_LINES + 3) + ["failed", "corrupted"]
+    console = Console(record=True, width=200)
+    _print_redone(console, list(zip(cells, reasons)))
+    lines = console.export_text().splitlines()
+    assert lines[:REDO_LINES] == [f"redo {c.cell_id} (stale record)" for c in cells[:REDO_LINES]]
+    assert lines[REDO_LINES:] == ["redo 5 more cells (1 corrupted, 1 failed, 3 stale records)"]
+
+
 def test_records_and_datasets_of_another_task_definition_are_redone(
     tmp_path, agent_file, monkeypatch
 ):

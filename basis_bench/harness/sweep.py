@@ -60,7 +60,7 @@ import socket
 import sys
 import threading
 import time
-from collections import defaultdict
+from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -523,9 +523,7 @@ def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, pr
     result.redone = [c.cell_id for c, reason in to_do if reason != "missing"]
     if done:
         console.print(f"{len(done)} of {result.total} cells already have valid records")
-    for cell, reason in to_do:
-        if reason != "missing":
-            console.print(f"[yellow]redo[/yellow] {escape(cell.cell_id)} ({reason} record)")
+    _print_redone(console, [(c, reason) for c, reason in to_do if reason != "missing"])
     if not to_do:
         return
     cells = [c for c, _ in to_do]
@@ -600,6 +598,21 @@ def _run(run: _Run, spec: SweepSpec, paths: Paths, backend, workers, address, pr
                 run.display = None
         if not goes_on:
             break  # the last batch, or the sitting ends in it: the next one is not prepared
+
+
+REDO_LINES = 8
+
+
+def _print_redone(console: Console, redone: list[tuple[Cell, str]]) -> None:
+    """One line per cell to redo, the first :data:`REDO_LINES` of them, then one line counting
+    the rest by reason (a rerun after a default changed redoes hundreds)."""
+    for cell, reason in redone[:REDO_LINES]:
+        console.print(f"[yellow]redo[/yellow] {escape(cell.cell_id)} ({reason} record)")
+    rest = redone[REDO_LINES:]
+    if rest:
+        counts = Counter(reason for _, reason in rest)
+        reasons = ", ".join(f"{n} {reason}" for reason, n in sorted(counts.items()))
+        console.print(f"[yellow]redo[/yellow] {len(rest)} more cells ({reasons} records)")
 
 
 def longest_first(jobs: list[list], planned) -> list[list]:
